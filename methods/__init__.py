@@ -1,0 +1,120 @@
+"""Retargeting methods: a small protocol and a registry.
+
+A method is one module in this package exposing `METHOD`, an object with
+- `name` (str), `description` (one line), `tags` (tuple of str),
+- `Config`: a dataclass whose fields all have defaults (overridable by `--set KEY=VALUE`),
+- `retarget(problem: bench.problem.Problem, config) -> MethodResult`.
+Methods share building blocks through `bench/`, never through each other's modules.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import types
+import typing
+from typing import Any, NamedTuple, Protocol
+
+from bench.errors import BadInput
+from bench.motion import Motion
+from bench.problem import Problem
+
+STATUSES = ("ok", "not_converged", "infeasible", "failed")
+BUILTIN = ("kinematic", "alm", "sequential")
+
+
+class MethodResult(NamedTuple):
+    status: str  # one of STATUSES
+    motion: Motion | None  # None only when status is "failed"
+    iterations: int
+    solve_time_s: float
+    message: str = ""  # why, when status is not "ok" (e.g. the joint that cannot meet its limit)
+    log: dict[str, Any] = {}  # solver log: JSON-serialisable, kept in the motion file's meta
+
+
+class Method(Protocol):
+    name: str
+    description: str
+    tags: tuple[str, ...]
+    Config: type
+
+    def retarget(self, problem: Problem, config: Any) -> MethodResult: ...
+
+
+def get(name: str) -> Method:
+    """The registered method called `name` (a built-in, or a module `methods.<name>`)."""
+    if not name.isidentifier():
+        raise BadInput(f"unknown method {name!r} (known: {', '.join(names())})")
+    try:
+        module = importlib.import_module(f"methods.{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"methods.{name}":
+            raise
+        raise BadInput(f"unknown method {name!r} (known: {', '.join(names())})") from None
+    method = getattr(module, "METHOD", None)
+    if method is None:
+        raise BadInput(f"methods.{name} defines no METHOD")
+    return method
+
+
+def names() -> list[str]:
+    """Every method in this package: the built-ins first, then any other module with a METHOD."""
+    import pkgutil
+
+    found = [m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")]
+    return [n for n in BUILTIN if n in found] + sorted(n for n in found if n not in BUILTIN)
+
+
+def make_config(method: Method, overrides: list[str] | dict[str, Any] | None = None) -> Any:
+    """The method's default config with `KEY=VALUE` overrides applied (values parsed by field type)."""
+    fields = {f.name: f for f in dataclasses.fields(method.Config)}
+    hints = typing.get_type_hints(method.Config)
+    pairs: dict[str, Any] = {}
+    items = overrides.items() if isinstance(overrides, dict) else (_split(o) for o in overrides or [])
+    for key, value in items:
+        if key not in fields:
+            raise BadInput(f"{method.name} has no setting {key!r} (settings: {', '.join(fields)})")
+        pairs[key] = _parse(value, hints[key], key) if isinstance(value, str) else value
+    return method.Config(**pairs)
+
+
+def config_dict(config: Any) -> dict[str, Any]:
+    return dataclasses.asdict(config)
+
+
+def _split(item: str) -> tuple[str, str]:
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise BadInput(f"--set expects KEY=VALUE, got {item!r}")
+    return key.strip(), value.strip()
+
+
+def _parse(text: str, hint: Any, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if text.lower() in ("none", "null"):
+            return None
+        hint = args[0]
+        origin = typing.get_origin(hint)
+    try:
+        if hint is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if hint in (int, float, str):
+            return hint(text)
+        if origin is typing.Literal:
+            allowed = typing.get_args(hint)
+            if text not in allowed:
+                raise ValueError(f"expected one of {', '.join(map(str, allowed))}")
+            return text
+        if origin in (tuple, list):
+            value = json.loads(text)
+            return origin(value)
+    except (ValueError, json.JSONDecodeError) as exc:
+        raise BadInput(f"--set {key}={text}: {exc}") from None
+    raise BadInput(f"--set {key}: cannot parse settings of type {hint}")
