@@ -152,7 +152,7 @@ def check(
     json: JsonOpt = False,
 ) -> None:
     """The independent 1 kHz plan check of a motion file (torque, velocity, position limits)."""
-    from bench.commands.retarget import check as run
+    from bench.commands.check import check as run
 
     run(file, robot, format.value, fps, json)
 
