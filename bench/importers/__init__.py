@@ -1,0 +1,251 @@
+"""Import motions written by other tools (and our own) as the robot's upper-body Motion.
+
+`load_motion_file(path, format="auto", robot=None, fps=None) -> Imported`. Formats:
+- `npz`: mimicbench's own motion file (CONTRACT.md), joints matched by name.
+- `gmr`: GMR's pickle (`fps`, `root_pos`, `root_rot` xyzw, `dof_pos`), read by a restricted
+  unpickler that refuses any global but numpy's array reconstruction.
+- `csv`: BeyondMimic / LAFAN-style headerless rows (root xyz, root quaternion xyzw, joints);
+  needs `fps`.
+- `mjlab`: mjlab / BeyondMimic npz (`fps`, `joint_pos`, `joint_vel`, `body_pos_w`, `body_quat_w`
+  wxyz, ...).
+Name-less formats list the joints in the robot's documented order (`documented_joint_order`: the
+full model's actuated joints; for G1 that is GMR's 29-dof order). The standing replay protocol
+drives the upper body only: leg and root motion in the file is reported in `ignored_joints`;
+upper-body joints the file lacks are held at the rest posture (`held_joints`).
+
+The motion is a C2 curve through the samples (a cubic not-a-knot interpolating B-spline, or our
+npz's own stored spline); the plan check judges the velocities and accelerations (hence torques)
+of that curve, not any velocities the file stores.
+
+`match_external(folder, clip_id) -> Path | None` finds the motion file for a clip in a folder of
+third-party outputs (suites' `external` entries), by file stem.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+from bench.errors import BadInput
+from bench.importers import csvfile, gmr, mjlab, ours
+from bench.importers.mapping import Mapping, Raw, choose_robot, documented_joint_order, map_joints
+from bench.motion import Motion
+
+FORMATS = ("npz", "gmr", "csv", "mjlab")
+MOTION_SUFFIXES = {".npz": None, ".pkl": "gmr", ".pickle": "gmr", ".csv": "csv"}
+CLIP_SUFFIXES = (".bvh", ".amc")
+
+__all__ = [
+    "FORMATS",
+    "Imported",
+    "detect_format",
+    "documented_joint_order",
+    "load_motion_file",
+    "match_external",
+]
+
+
+class Imported(NamedTuple):
+    motion: Motion  # joints = the robot's upper_joint_names, in that order
+    robot: str
+    imported_joints: tuple[str, ...]  # upper-body joints taken from the file
+    ignored_joints: tuple[str, ...]  # in the file, unused by the standing protocol ("root" = root pose)
+    interpolation: str
+    format: str
+    fps: float  # the samples' rate (for our npz: frames / duration)
+    root_pos: np.ndarray | None = None  # [T, 3] m, the file's world
+    root_quat_wxyz: np.ndarray | None = None  # [T, 4]
+    held_joints: tuple[str, ...] = ()  # upper-body joints the file lacks: held at rest
+    fps_source: str = "file"  # "file", "--fps" or "times"
+    frames: int = 0
+    path: str = ""
+
+    def describe(self) -> dict[str, Any]:
+        """The import, in plain values (for `check` / `replay` output)."""
+        return {
+            "file": self.path,
+            "format": self.format,
+            "robot": self.robot,
+            "frames": self.frames,
+            "fps": self.fps,
+            "fps_source": self.fps_source,
+            "duration_s": self.motion.duration_s,
+            "imported_joints": list(self.imported_joints),
+            "ignored_joints": list(self.ignored_joints),
+            "held_joints": list(self.held_joints),
+            "interpolation": self.interpolation,
+        }
+
+
+def detect_format(path: str | Path) -> str:
+    """By extension (.pkl/.pickle, .csv, .npz by its keys), else by the first bytes."""
+    path = Path(path)
+    fmt = MOTION_SUFFIXES.get(path.suffix.lower(), "")
+    if fmt:
+        return fmt
+    try:
+        with path.open("rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise BadInput(f"cannot read ({exc.strerror or exc})", path) from None
+    if path.suffix.lower() == ".npz" or head.startswith(b"PK"):
+        return _npz_kind(path)
+    if head[:1] == b"\x80":
+        return "gmr"
+    if path.suffix.lower() in (".txt", "") and head and head[:1] in b"+-.0123456789":
+        return "csv"
+    raise BadInput(f"cannot tell the format of this file: give --format ({', '.join(FORMATS)})", path)
+
+
+def _npz_kind(path: Path) -> str:
+    keys = set(_read_npz(path))
+    if {"times", "joint_names", "q"} <= keys:
+        return "npz"
+    if "joint_pos" in keys:
+        return "mjlab"
+    raise BadInput(
+        f"an .npz that is neither a mimicbench motion (times, joint_names, q) nor an mjlab one (fps, joint_pos); "
+        f"keys: {', '.join(sorted(keys))}",
+        path,
+    )
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except Exception as exc:  # noqa: BLE001 - any unreadable archive is bad input
+        raise BadInput(f"not a readable .npz ({type(exc).__name__}: {exc})", path) from None
+
+
+def load_motion_file(
+    path: str | Path,
+    format: str = "auto",
+    robot: str | Any | None = None,
+    fps: float | None = None,
+) -> Imported:
+    """Read a motion file as the upper-body Motion of `robot` (a name, a Robot, or None: the robot
+    the file names, else the only robot whose joints fit). BadInput for any bad input."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput("no such file", path)
+    fmt = detect_format(path) if format == "auto" else format
+    if fmt == "gmr":
+        raw = gmr.read(path, fps)
+    elif fmt == "csv":
+        raw = csvfile.read(path, fps)
+    elif fmt == "mjlab":
+        raw = mjlab.read(path, fps, _read_npz(path))
+    elif fmt == "npz":
+        raw = ours.read(path, fps)
+    else:
+        raise BadInput(f"unknown format {format!r} (formats: auto, {', '.join(FORMATS)})")
+    rob = choose_robot(path, robot, raw)
+    n_cols = len(raw.motion.joint_names) if raw.motion is not None else raw.q.shape[1]
+    mapping = map_joints(path, rob, raw, n_cols)
+    if raw.motion is not None:
+        motion = _select_spline(raw.motion, rob, mapping)
+        frames = len(motion.frame_times)
+        rate = (frames - 1) / motion.duration_s if motion.duration_s > 0 else float("nan")
+    else:
+        motion = _from_samples(path, rob, raw, mapping, fmt)
+        frames, rate = len(raw.q), float(raw.fps)
+    return Imported(
+        motion=motion,
+        robot=rob.name,
+        imported_joints=mapping.imported,
+        ignored_joints=mapping.ignored,
+        interpolation=motion.interpolation,
+        format=fmt,
+        fps=rate,
+        root_pos=raw.root_pos,
+        root_quat_wxyz=raw.root_quat_wxyz,
+        held_joints=mapping.held,
+        fps_source=raw.fps_source,
+        frames=frames,
+        path=str(path),
+    )
+
+
+def _rest(robot: Any) -> dict[str, float]:
+    return dict(zip(robot.upper_joint_names, np.asarray(robot.upper_rest_q, dtype=float), strict=True))
+
+
+def _from_samples(path: Path, robot: Any, raw: Raw, mapping: Mapping, fmt: str) -> Motion:
+    q, n = raw.q, len(raw.q)
+    if n < 4:
+        raise BadInput(f"{n} frames: a motion needs at least 4 (the interpolation is cubic)", path)
+    rest = _rest(robot)
+    upper = tuple(robot.upper_joint_names)
+    cols = [q[:, mapping.columns[j]] if j in mapping.columns else np.full(n, rest[j]) for j in upper]
+    times = np.arange(n) / raw.fps
+    interpolation = (
+        f"cubic interpolating B-spline through the {n} samples at {raw.fps:g} fps (not-a-knot ends, C2); "
+        "velocities and accelerations are its derivatives"
+    )
+    return Motion.from_samples(
+        times,
+        np.stack(cols, axis=1),
+        upper,
+        interpolation=interpolation,
+        robot=robot.name,
+        method=fmt,
+        clip=path.stem,
+        meta={"source_file": str(path), "format": fmt, "fps_source": raw.fps_source},
+    )
+
+
+def _select_spline(motion: Motion, robot: Any, mapping: Mapping) -> Motion:
+    """The same spline, columns picked by name (a constant column for a held joint: B-spline
+    coefficients all equal give that constant)."""
+    index = {n: i for i, n in enumerate(motion.joint_names)}
+    spline, rest = motion.spline, _rest(robot)
+    upper = tuple(robot.upper_joint_names)
+    coefs = np.asarray(spline.c)
+    if coefs.ndim != 2:
+        coefs = coefs.reshape(len(coefs), -1)
+    names_in_file = motion.joint_names
+    cols = [
+        coefs[:, index[names_in_file[mapping.columns[j]]]] if j in mapping.columns else np.full(len(coefs), rest[j])
+        for j in upper
+    ]
+    same = tuple(names_in_file) == upper
+    new_spline = spline if same else BSpline(spline.t, np.stack(cols, axis=1), spline.k)
+    return Motion(
+        joint_names=upper,
+        spline=new_spline,
+        interpolation=motion.interpolation,
+        frame_times=motion.frame_times,
+        robot=robot.name,
+        method=motion.method,
+        clip=motion.clip,
+        meta=motion.meta,
+    )
+
+
+def match_external(folder: str | Path, clip_id: str | Path) -> Path | None:
+    """The motion file in `folder` for clip `clip_id` (a clip file name, path or stem): a file whose
+    name is the clip's stem, or the clip's file name, plus one motion extension (.npz, .pkl,
+    .pickle, .csv), e.g. `cmu_02_05_punch_strike.pkl` or `cmu_02_05_punch_strike.bvh.pkl`; case is
+    ignored when nothing matches exactly. None when there is none; BadInput when several fit."""
+    folder = Path(folder)
+    name = Path(str(clip_id)).name
+    stem = name
+    for suffix in CLIP_SUFFIXES:
+        if stem.lower().endswith(suffix):
+            stem = stem[: -len(suffix)]
+            break
+    wanted = {stem, name}
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MOTION_SUFFIXES)
+    for fold in (False, True):
+        key = (lambda s: s.lower()) if fold else (lambda s: s)
+        keys = {key(w) for w in wanted}
+        hits = [p for p in files if key(p.name[: -len(p.suffix)]) in keys]
+        if len(hits) > 1:
+            raise BadInput(f"several motion files fit clip {stem!r}: {', '.join(p.name for p in hits)}", folder)
+        if hits:
+            return hits[0]
+    return None
