@@ -1,0 +1,292 @@
+"""What a replay measured: centre of pressure, support polygon, ZMP margin, torque and tracking.
+
+Pure numpy on arrays recorded by bench.replay (one row per 1 kHz sample), so every metric can be
+checked against a hand computation.
+
+Conventions:
+- The floor is the plane z = 0; the support polygon is the convex hull of the sole corners of the
+  feet in contact, projected on the floor. One foot: its sole. Corners that collapse to a segment
+  or a point (a foot on its edge, a toe) still make a support: a point inside neither, so the
+  margin there is minus the distance to that segment or point (never NaN).
+- The signed margin is + inside the polygon (distance to the nearest edge), - outside.
+- With no foot in contact there is no support at all: the margin is `NO_SUPPORT_MARGIN_M`
+  (-1 m, far outside any sole), and the sample counts as outside.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+NO_SUPPORT_MARGIN_M = -1.0  # margin of a sample with no foot on the floor (documented above)
+_COLLINEAR_TOL = 1e-9  # m: hulls thinner than this are treated as segments
+_CHUNK = 1024  # samples per block in signed_distance_batch (bounds its memory)
+
+
+def cop_from_wrench(force: np.ndarray, torque: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Centre of pressure on the floor z = 0 of contact wrenches.
+
+    `force`, `torque` [..., 3] world-frame net contact force and moment about `point` [..., 3]
+    (any consistent sign: the floor on the robot, or the robot on the floor). Where the normal
+    force vanishes the result is NaN; callers decide what that means.
+    """
+    force, torque, point = (np.asarray(a, dtype=float) for a in (force, torque, point))
+    fz = force[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = point[..., 0] - (torque[..., 1] + point[..., 2] * force[..., 0]) / fz
+        y = point[..., 1] + (torque[..., 0] - point[..., 2] * force[..., 1]) / fz
+    return np.stack([x, y], axis=-1)
+
+
+def zmp_from_base_wrench(force: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    """ZMP on z = 0 from the total external wrench (about the world origin) that the floor must
+    supply, e.g. from RNEA of the free-flyer model (the second algorithm for the CoP)."""
+    return cop_from_wrench(force, torque, np.zeros_like(np.asarray(force, dtype=float)))
+
+
+def support_polygon(points_xy: np.ndarray) -> np.ndarray:
+    """Convex hull [K, 2] of floor points, counter-clockwise. K = 1 (a point) or K = 2 (a segment)
+    when the points are degenerate; [0, 2] when there are none."""
+    pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    if len(pts) == 0:
+        return pts
+    pts = np.unique(np.round(pts, 12), axis=0)
+    if len(pts) >= 3:
+        try:
+            hull = ConvexHull(pts)
+            if hull.volume > _COLLINEAR_TOL * np.ptp(pts, axis=0).max():
+                return pts[hull.vertices]  # scipy gives 2-D hulls counter-clockwise
+        except QhullError:
+            pass
+    if len(pts) == 1:
+        return pts
+    # collinear: the two extreme points along the main direction
+    d = pts - pts.mean(axis=0)
+    axis = np.linalg.svd(d, full_matrices=False)[2][0]
+    s = d @ axis
+    seg = pts[[np.argmin(s), np.argmax(s)]]
+    return seg[:1] if np.linalg.norm(seg[1] - seg[0]) < _COLLINEAR_TOL else seg
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    denom = float(ab @ ab)
+    t = 0.0 if denom == 0.0 else float(np.clip((p - a) @ ab / denom, 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def signed_distance(point_xy: np.ndarray, polygon: np.ndarray) -> float:
+    """Signed distance from a floor point to a support polygon from `support_polygon`:
+    + inside (distance to the nearest edge), - outside; a segment or point support has no
+    inside. An empty polygon (no support) gives `NO_SUPPORT_MARGIN_M`; a NaN point too."""
+    p = np.asarray(point_xy, dtype=float)
+    poly = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    if len(poly) == 0 or not np.all(np.isfinite(p)):
+        return NO_SUPPORT_MARGIN_M
+    if len(poly) == 1:
+        return -float(np.linalg.norm(p - poly[0]))
+    if len(poly) == 2:
+        return -_point_segment_distance(p, poly[0], poly[1])
+    edges = np.roll(poly, -1, axis=0) - poly
+    rel = p - poly
+    cross = edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0]  # > 0: left of a CCW edge = inside
+    dists = [_point_segment_distance(p, poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly))]
+    nearest = min(dists)
+    return nearest if np.all(cross >= 0.0) else -nearest
+
+
+def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Vectorised `signed_distance` of points [T, 2] to the convex hulls of corners [T, N, 2]
+    (only those with `active` [T, N] true), without building the hulls.
+
+    An ordered pair (i, j) of active corners is a counter-clockwise hull edge when no active
+    corner lies to its right; the point is inside when it lies left of every such edge, and its
+    distance to the boundary is the nearest such edge. Collinear corners make every pair an
+    edge both ways, so the result is minus the distance to their segment; one corner gives minus
+    the distance to it; none gives `NO_SUPPORT_MARGIN_M`.
+    """
+    p = np.asarray(points_xy, dtype=float)
+    c = np.asarray(corners_xy, dtype=float)
+    act = np.asarray(active, dtype=bool)
+    if len(p) > _CHUNK:
+        parts = [
+            signed_distance_batch(p[k : k + _CHUNK], c[k : k + _CHUNK], act[k : k + _CHUNK])
+            for k in range(0, len(p), _CHUNK)
+        ]
+        return np.concatenate(parts)
+    T, N, _ = c.shape
+    i, j = np.where(~np.eye(N, dtype=bool))
+    a, b = c[:, i], c[:, j]  # [T, P, 2]
+    e = b - a
+    scale = np.maximum(np.abs(c).max(axis=(1, 2)), 1.0)[:, None, None]
+    # cross of each edge with every corner: [T, P, N]
+    rel = c[:, None, :, :] - a[:, :, None, :]
+    cross = e[..., 0:1] * rel[..., 1] - e[..., 1:2] * rel[..., 0]
+    right = (cross < -1e-12 * scale * scale) & act[:, None, :]
+    edge = act[:, i] & act[:, j] & ~right.any(axis=2)  # [T, P]
+    # distance of p to every candidate segment
+    ap = p[:, None, :] - a
+    ee = np.einsum("tpk,tpk->tp", e, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(ee > 0, np.einsum("tpk,tpk->tp", ap, e) / ee, 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    d = np.linalg.norm(ap - s[..., None] * e, axis=-1)
+    d = np.where(edge, d, np.inf)
+    nearest = d.min(axis=1) if len(i) else np.full(T, np.inf)
+    side = e[..., 0] * ap[..., 1] - e[..., 1] * ap[..., 0]
+    inside = np.all(~edge | (side >= 0.0), axis=1) & edge.any(axis=1)
+    out = np.where(inside, nearest, -nearest)
+    n_act = act.sum(axis=1)
+    one = n_act == 1
+    if one.any():
+        k = np.argmax(act[one], axis=1)
+        out[one] = -np.linalg.norm(p[one] - c[one, k], axis=1)
+    # coincident active corners only (no proper edge): distance to that point
+    point_like = (n_act > 1) & ~np.isfinite(out)
+    if point_like.any():
+        k = np.argmax(act[point_like], axis=1)
+        out[point_like] = -np.linalg.norm(p[point_like] - c[point_like, k], axis=1)
+    out[n_act == 0] = NO_SUPPORT_MARGIN_M
+    out[~np.all(np.isfinite(p), axis=1)] = NO_SUPPORT_MARGIN_M
+    return out
+
+
+class ZmpTrace(NamedTuple):
+    zmp_xy: np.ndarray  # [T, 2] CoP of all robot-floor contacts (NaN where no normal force)
+    margin_m: np.ndarray  # [T] signed distance to the support polygon (+ inside)
+
+
+def signed_distance_many(points_xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """`signed_distance` of many points [M, 2] to one polygon from `support_polygon`."""
+    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    poly = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    out = np.full(len(p), NO_SUPPORT_MARGIN_M)
+    ok = np.all(np.isfinite(p), axis=1)
+    if len(poly) == 0 or not ok.any():
+        return out
+    q = p[ok]
+    if len(poly) == 1:
+        out[ok] = -np.linalg.norm(q - poly[0], axis=1)
+        return out
+    a = poly if len(poly) > 2 else poly[:1]
+    b = np.roll(poly, -1, axis=0) if len(poly) > 2 else poly[1:]
+    e = b - a  # [K, 2]
+    ap = q[:, None, :] - a[None]  # [M, K, 2]
+    ee = np.einsum("kd,kd->k", e, e)
+    s = np.clip(np.einsum("mkd,kd->mk", ap, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+    d = np.linalg.norm(ap - s[..., None] * e, axis=-1).min(axis=1)
+    if len(poly) == 2:
+        out[ok] = -d
+        return out
+    side = e[None, :, 0] * ap[..., 1] - e[None, :, 1] * ap[..., 0]
+    out[ok] = np.where(np.all(side >= 0.0, axis=1), d, -d)
+    return out
+
+
+def zmp_margins(
+    force: np.ndarray,
+    torque: np.ndarray,
+    point: np.ndarray,
+    corners_xy: np.ndarray,
+    in_contact: np.ndarray,
+    min_normal_force: float = 1e-6,
+    quantum_m: float = 1e-4,
+) -> ZmpTrace:
+    """Per sample: CoP from the net floor wrench and its signed distance to the support polygon
+    of the feet in contact.
+
+    force, torque, point: [T, 3] net robot-floor contact wrench (world) about `point`;
+    corners_xy: [T, F, C, 2] the sole corners of F feet; in_contact: [T, F] bool.
+    Samples whose feet in contact and corners (rounded to `quantum_m`) agree share one hull,
+    so the margin is exact to within `quantum_m` at the cost of a few hulls per run
+    (`signed_distance_batch` is the exact, slower route).
+    """
+    zmp = cop_from_wrench(force, torque, point)
+    zmp[np.abs(np.asarray(force, dtype=float)[:, 2]) < min_normal_force] = np.nan
+    corners = np.asarray(corners_xy, dtype=float)
+    T, F, C, _ = corners.shape
+    feet = np.asarray(in_contact, dtype=bool)
+    grid = np.round(corners / quantum_m).astype(np.int64)
+    grid[~feet] = 0
+    key = np.concatenate([feet.astype(np.int64), grid.reshape(T, -1)], axis=1)
+    uniq, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    margin = np.empty(T)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
+    for g in range(len(uniq)):
+        rows = order[bounds[g] : bounds[g + 1]]
+        t0 = first[g]
+        poly = support_polygon(corners[t0][feet[t0]].reshape(-1, 2))
+        margin[rows] = signed_distance_many(zmp[rows], poly)
+    return ZmpTrace(zmp, margin)
+
+
+class TorqueStats(NamedTuple):
+    max_ratio: float  # max over samples and joints of |demand| / limit
+    saturation_fraction: float  # fraction of samples with any joint's |demand| > limit
+    max_ratio_per_joint: np.ndarray  # [J]
+    saturation_fraction_per_joint: np.ndarray  # [J]
+
+
+def torque_stats(demand: np.ndarray, limit: np.ndarray, tol: float = 1e-9) -> TorqueStats:
+    """Demanded torque [T, J] (before the actuator clamp) against the effort limits [J]."""
+    demand = np.asarray(demand, dtype=float)
+    if demand.size == 0:
+        J = demand.shape[1] if demand.ndim == 2 else 0
+        return TorqueStats(0.0, 0.0, np.zeros(J), np.zeros(J))
+    ratio = np.abs(demand) / np.asarray(limit, dtype=float)
+    saturated = ratio > 1.0 + tol
+    return TorqueStats(
+        float(ratio.max()),
+        float(saturated.any(axis=1).mean()),
+        ratio.max(axis=0),
+        saturated.mean(axis=0),
+    )
+
+
+def joint_rmse(q_sim: np.ndarray, q_ref: np.ndarray) -> float:
+    """RMS over samples and joints of the joint error, rad."""
+    err = np.asarray(q_sim, dtype=float) - np.asarray(q_ref, dtype=float)
+    return float(np.sqrt(np.mean(err**2))) if err.size else 0.0
+
+
+class HandError(NamedTuple):
+    rms_m: float  # sqrt of the mean over samples and hands of |p_sim - p_plan|^2
+    max_m: float  # max over samples and hands of |p_sim - p_plan|
+
+
+def hand_error(p_sim: np.ndarray, p_plan: np.ndarray) -> HandError:
+    """Hand positions [T, H, 3] of the simulated robot against the plan (same frame)."""
+    e = np.linalg.norm(np.asarray(p_sim, dtype=float) - np.asarray(p_plan, dtype=float), axis=-1)
+    if e.size == 0:
+        return HandError(0.0, 0.0)
+    return HandError(float(np.sqrt(np.mean(e**2))), float(e.max()))
+
+
+class FallCheck(NamedTuple):
+    fell: bool
+    pelvis_drop_m: float  # max drop of the pelvis below its height at the start
+    first_fall_time_s: float | None  # when either criterion first held
+    non_foot_floor_contact: bool  # a body other than a foot touched the floor
+
+
+def fall_check(
+    times: np.ndarray,
+    pelvis_z: np.ndarray,
+    non_foot_floor_contacts: np.ndarray,
+    z0: float | None = None,
+    max_drop_m: float = 0.15,
+) -> FallCheck:
+    """`fell`: the pelvis drops more than `max_drop_m` below `z0` (default: its first height), or
+    any body other than a foot touches the floor (`non_foot_floor_contacts` [T] counts)."""
+    pelvis_z = np.asarray(pelvis_z, dtype=float)
+    z0 = float(pelvis_z[0]) if z0 is None else z0
+    drop = z0 - pelvis_z
+    bad = (drop > max_drop_m) | (np.asarray(non_foot_floor_contacts) > 0)
+    first = float(np.asarray(times)[np.argmax(bad)]) if bad.any() else None
+    return FallCheck(
+        bool(bad.any()), float(max(drop.max(), 0.0)), first, bool(np.any(np.asarray(non_foot_floor_contacts) > 0))
+    )

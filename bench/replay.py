@@ -1,0 +1,388 @@
+"""Physics validation: replay a planned motion on the MuJoCo robot standing on the floor.
+
+Protocol (issue 5): the robot floats freely on the floor, legs held at the standing posture by
+their position + velocity actuators, upper-body joints tracking the plan with PD (the robot's
+gains) plus the feed-forward of the plan's torque (RNEA of the fixed-base upper-body model). The
+three actuators of a joint add up and MuJoCo clamps the sum at the joint's effort limit
+(`actuatorfrcrange`), so saturation is physical. 1 kHz. The robot first settles `settle_s` in the
+start posture, then plays the motion, then holds the end posture `hold_s`.
+
+Everything runs open loop in C (`mujoco.rollout`): every control is known in advance, and the
+sensors added here record what the metrics need at every step. MuJoCo computes sensors inside
+`mj_step` before it integrates, so `sensordata[k]` belongs to the state *before* step k; the
+recorded states are therefore shifted by one so that row k of every array is one instant.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from bench import metrics as mt
+
+RATE_HZ = 1000.0
+
+_CON_FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+_CON_FORCE = 1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
+_CON_TORQUE = 1 << int(mujoco.mjtConDataField.mjCONDATA_TORQUE)
+_CON_POS = 1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
+_REDUCE_NETFORCE = 3  # contact sensor reduce="netforce": net wrench about the force-weighted centroid
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@dataclass(frozen=True)
+class SimLayout:
+    """What the replay needs to know about a MuJoCo robot model, by name.
+
+    Actuators follow the robot convention: `<joint>_pos` (position, kp), `<joint>_vel`
+    (velocity, kv) for every joint, and `<joint>_ff` (motor, feed-forward) for tracked joints.
+    `sole_corners[i]` [C, 3] are foot i's sole corners in its body frame.
+    """
+
+    tracked_joints: tuple[str, ...]  # upper body: PD + feed-forward, follow the motion
+    held_joints: tuple[str, ...]  # legs: PD to `held_q`
+    held_q: tuple[float, ...]
+    foot_bodies: tuple[str, ...]
+    sole_corners: tuple[np.ndarray, ...]
+    root_body: str  # the free-floating pelvis
+    floor_geom: str = "floor"
+    adjacent_bodies: frozenset[tuple[str, str]] = frozenset()  # pairs not counted as self-collisions
+
+
+class _Sensors(NamedTuple):
+    floor_wrench: slice  # found, force[3], torque[3], pos[3] of every robot-floor contact
+    foot_found: list[int]  # sensordata column: contacts of foot i with the floor
+    all_found: int  # every contact in the model
+    corners: slice  # [F * C * 3] sole corner positions (world)
+    act_frc: slice  # actuator_force of every actuator, in actuator id order
+    joint_frc: slice  # applied actuator torque of every tracked joint (after the clamp)
+
+
+class ReplayModel:
+    """A compiled robot model with the replay sensors, and the addresses the replay uses."""
+
+    def __init__(self, spec: mujoco.MjSpec, layout: SimLayout):
+        self.layout = layout
+        self._add_sensors(spec, layout)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.dt = float(m.opt.timestep)
+
+        def jid(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+        def aid(name: str) -> int:
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            if i < 0:
+                raise ValueError(f"the model has no actuator {name!r}")
+            return i
+
+        tj = [jid(j) for j in layout.tracked_joints]
+        hj = [jid(j) for j in layout.held_joints]
+        self.tracked_qadr = m.jnt_qposadr[tj].copy()
+        self.tracked_dadr = m.jnt_dofadr[tj].copy()
+        self.held_qadr = m.jnt_qposadr[hj].copy()
+        self.act_pos = np.array([aid(f"{j}_pos") for j in layout.tracked_joints], dtype=int)
+        self.act_vel = np.array([aid(f"{j}_vel") for j in layout.tracked_joints], dtype=int)
+        self.act_ff = np.array([aid(f"{j}_ff") for j in layout.tracked_joints], dtype=int)
+        self.held_pos = np.array([aid(f"{j}_pos") for j in layout.held_joints], dtype=int)
+        self.held_vel = np.array([aid(f"{j}_vel") for j in layout.held_joints], dtype=int)
+        self.held_dadr = m.jnt_dofadr[hj].copy()
+        # effort limit of each joint = its actuatorfrcrange (MuJoCo clamps the sum there)
+        self.tracked_limit = np.abs(m.jnt_actfrcrange[tj]).max(axis=1)
+        self.held_limit = np.abs(m.jnt_actfrcrange[hj]).max(axis=1)
+        if not np.all(m.jnt_actfrclimited[tj]):
+            raise ValueError("tracked joints need actuatorfrcrange (the effort limit)")
+        self.gear = m.actuator_gear[:, 0].copy()
+        self.root_qadr = int(
+            m.jnt_qposadr[m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, layout.root_body)]]
+        )
+        self.root_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, layout.root_body)
+        self.foot_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in layout.foot_bodies]
+        self.n_corners = [len(c) for c in layout.sole_corners]
+
+        def cols(name: str) -> slice:
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            return slice(int(m.sensor_adr[i]), int(m.sensor_adr[i] + m.sensor_dim[i]))
+
+        F = len(layout.foot_bodies)
+        c0 = cols(_corner_name(0, 0)).start
+        self.sensors = _Sensors(
+            floor_wrench=cols("replay_floor"),
+            foot_found=[cols(f"replay_foot{i}").start for i in range(F)],
+            all_found=cols("replay_all").start,
+            corners=slice(c0, c0 + 3 * sum(self.n_corners)),
+            act_frc=slice(cols("replay_act0").start, cols(f"replay_act{m.nu - 1}").stop),
+            joint_frc=slice(cols("replay_jfrc0").start, cols(f"replay_jfrc{len(layout.tracked_joints) - 1}").stop),
+        )
+        self.state_size = mujoco.mj_stateSize(m, _STATE)
+        self.qpos_in_state = slice(1, 1 + m.nq)  # FULLPHYSICS: time, qpos, qvel, act, ...
+        self.qvel_in_state = slice(1 + m.nq, 1 + m.nq + m.nv)
+
+    @staticmethod
+    def _add_sensors(spec: mujoco.MjSpec, layout: SimLayout) -> None:
+        S, O = mujoco.mjtSensor, mujoco.mjtObj
+        spec.add_sensor(
+            name="replay_floor",
+            type=S.mjSENS_CONTACT,
+            objtype=O.mjOBJ_XBODY,  # the robot's whole subtree
+            objname=layout.root_body,
+            reftype=O.mjOBJ_GEOM,
+            refname=layout.floor_geom,
+            intprm=[_CON_FOUND | _CON_FORCE | _CON_TORQUE | _CON_POS, _REDUCE_NETFORCE, 1],
+        )
+        for i, body in enumerate(layout.foot_bodies):
+            spec.add_sensor(
+                name=f"replay_foot{i}",
+                type=S.mjSENS_CONTACT,
+                objtype=O.mjOBJ_XBODY,
+                objname=body,
+                reftype=O.mjOBJ_GEOM,
+                refname=layout.floor_geom,
+                intprm=[_CON_FOUND, 0, 1],
+            )
+        spec.add_sensor(name="replay_all", type=S.mjSENS_CONTACT, intprm=[_CON_FOUND, 0, 1])
+        for i, (body, corners) in enumerate(zip(layout.foot_bodies, layout.sole_corners, strict=True)):
+            b = spec.body(body)
+            for k, c in enumerate(np.asarray(corners, dtype=float)):
+                site = b.add_site(name=f"replay_sole{i}_{k}", pos=c, size=[0.002, 0, 0], group=5)
+                spec.add_sensor(
+                    name=_corner_name(i, k), type=S.mjSENS_FRAMEPOS, objtype=O.mjOBJ_SITE, objname=site.name
+                )
+        for a, act in enumerate(spec.actuators):
+            spec.add_sensor(
+                name=f"replay_act{a}", type=S.mjSENS_ACTUATORFRC, objtype=O.mjOBJ_ACTUATOR, objname=act.name
+            )
+        for k, j in enumerate(layout.tracked_joints):
+            spec.add_sensor(name=f"replay_jfrc{k}", type=S.mjSENS_JOINTACTFRC, objtype=O.mjOBJ_JOINT, objname=j)
+
+    def controls(self, q_ref: np.ndarray, qd_ref: np.ndarray, tau_ff: np.ndarray) -> np.ndarray:
+        """The open-loop control sequence [T, nu] for tracked-joint references [T, J]."""
+        T = len(q_ref)
+        ctrl = np.zeros((T, self.model.nu))
+        ctrl[:, self.act_pos] = q_ref
+        ctrl[:, self.act_vel] = qd_ref
+        ctrl[:, self.act_ff] = tau_ff
+        ctrl[:, self.held_pos] = np.asarray(self.layout.held_q, dtype=float)
+        ctrl[:, self.held_vel] = 0.0
+        return ctrl
+
+    def initial_state(self, qpos0: np.ndarray, qvel0: np.ndarray | None = None) -> np.ndarray:
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[:] = qpos0
+        if qvel0 is not None:
+            d.qvel[:] = qvel0
+        mujoco.mj_forward(self.model, d)
+        state = np.empty(self.state_size)
+        mujoco.mj_getState(self.model, d, state, _STATE)
+        return state
+
+
+class Trace(NamedTuple):
+    """Row k of every array is the instant t_k = k dt, before step k (sensors and state agree)."""
+
+    times: np.ndarray  # [T]
+    qpos: np.ndarray  # [T, nq]
+    qvel: np.ndarray  # [T, nv]
+    ctrl: np.ndarray  # [T, nu]
+    q_ref: np.ndarray  # [T, J]
+    tau_demand: np.ndarray  # [T, J] PD + feed-forward, before the clamp
+    tau_applied: np.ndarray  # [T, J] after the clamp at the effort limit
+    tau_held_demand: np.ndarray  # [T, L] legs
+    floor_found: np.ndarray  # [T] robot-floor contacts
+    floor_force: np.ndarray  # [T, 3] net robot-floor contact force (world)
+    floor_torque: np.ndarray  # [T, 3] about floor_point
+    floor_point: np.ndarray  # [T, 3]
+    foot_found: np.ndarray  # [T, F]
+    all_found: np.ndarray  # [T] every contact
+    corners: np.ndarray  # [T, F, C, 3] sole corners in the world
+    wall_time_s: float  # the rollout alone
+
+
+def simulate(
+    rm: ReplayModel,
+    qpos0: np.ndarray,
+    q_ref: np.ndarray,
+    qd_ref: np.ndarray,
+    tau_ff: np.ndarray,
+    qvel0: np.ndarray | None = None,
+) -> Trace:
+    """Run the open-loop controls from `qpos0` (at rest unless `qvel0`), one step per row."""
+    m = rm.model
+    ctrl = rm.controls(q_ref, qd_ref, tau_ff)
+    s0 = rm.initial_state(qpos0, qvel0)
+    t0 = time.perf_counter()
+    state, sensordata = rollout.rollout(m, rm.data, s0[None], ctrl[None], skip_checks=False)
+    wall = time.perf_counter() - t0
+    states = np.concatenate([s0[None], state[0, :-1]], axis=0)
+    sd = sensordata[0]
+    s = rm.sensors
+    act = sd[:, s.act_frc] * rm.gear  # joint-space torque of each actuator
+    tau_demand = act[:, rm.act_pos] + act[:, rm.act_vel] + act[:, rm.act_ff]
+    held = act[:, rm.held_pos] + act[:, rm.held_vel]
+    w = sd[:, s.floor_wrench]
+    F = len(rm.foot_ids)
+    C = max(rm.n_corners) if rm.n_corners else 0
+    if len(set(rm.n_corners)) > 1:
+        raise ValueError("every sole needs the same number of corners")
+    return Trace(
+        times=np.arange(len(ctrl)) * rm.dt,
+        qpos=states[:, rm.qpos_in_state],
+        qvel=states[:, rm.qvel_in_state],
+        ctrl=ctrl,
+        q_ref=np.asarray(q_ref, dtype=float),
+        tau_demand=tau_demand,
+        tau_applied=sd[:, s.joint_frc],
+        tau_held_demand=held,
+        floor_found=w[:, 0].astype(int),
+        floor_force=w[:, 1:4],
+        floor_torque=w[:, 4:7],
+        floor_point=w[:, 7:10],
+        foot_found=sd[:, s.foot_found].astype(int),
+        all_found=sd[:, s.all_found].astype(int),
+        corners=sd[:, s.corners].reshape(len(sd), F, C, 3),
+        wall_time_s=wall,
+    )
+
+
+def _corner_name(foot: int, k: int) -> str:
+    return f"replay_corner{foot}_{k}"
+
+
+class ReplaySeries(NamedTuple):
+    """Time series for logs and plots (1 kHz unless said)."""
+
+    times: np.ndarray  # [T] s from the start of the replay (the motion starts at settle_s)
+    joint_names: tuple[str, ...]
+    q: np.ndarray  # [T, J] simulated upper-body joints
+    q_ref: np.ndarray  # [T, J] the plan
+    tau_demand: np.ndarray  # [T, J]
+    tau_applied: np.ndarray  # [T, J]
+    tau_limit: np.ndarray  # [J]
+    zmp_xy: np.ndarray  # [T, 2]
+    zmp_margin_m: np.ndarray  # [T]
+    qpos: np.ndarray  # [T, nq] the whole MuJoCo state, for the 3-D log
+    corners_xy: np.ndarray  # [T, F, C, 2]
+    foot_contact: np.ndarray  # [T, F] bool
+    settle_s: float
+    motion_s: float
+
+
+def score(
+    rm: ReplayModel,
+    tr: Trace,
+    settle_steps: int,
+    motion_steps: int,
+    hands_sim: np.ndarray | None = None,
+    hands_plan: np.ndarray | None = None,
+    max_drop_m: float = 0.15,
+) -> tuple[dict[str, Any], ReplaySeries]:
+    """The CONTRACT `replay --json` metrics (plus extras) from a trace.
+
+    Windows: `fell` and self-collisions over the whole replay; ZMP and torque from the end of
+    the settling (so the first touch-down is not scored) to the end; joint and hand tracking
+    during the motion only. `hands_*` [S, H, 3] are hand positions sampled in the motion window.
+    """
+    T = len(tr.times)
+    after = slice(min(settle_steps, T - 1), T)
+    during = slice(settle_steps, min(settle_steps + motion_steps + 1, T))
+    q_sim = tr.qpos[:, rm.tracked_qadr]
+    feet = tr.foot_found > 0
+    z = mt.zmp_margins(
+        tr.floor_force[after], tr.floor_torque[after], tr.floor_point[after], tr.corners[after, ..., :2], feet[after]
+    )
+    zmp = np.full((T, 2), np.nan)
+    margin = np.full(T, np.nan)
+    zmp[after], margin[after] = z.zmp_xy, z.margin_m
+    torque = mt.torque_stats(tr.tau_demand[after], rm.tracked_limit)
+    legs = mt.torque_stats(tr.tau_held_demand[after], rm.held_limit)
+    non_foot = tr.floor_found - tr.foot_found.sum(axis=1)
+    fall = mt.fall_check(tr.times, tr.qpos[:, rm.root_qadr + 2], non_foot, max_drop_m=max_drop_m)
+    self_contacts = tr.all_found - tr.floor_found
+    hands = mt.hand_error(hands_sim, hands_plan) if hands_sim is not None else mt.HandError(float("nan"), float("nan"))
+    names = rm.layout.tracked_joints
+    m = rm.model
+    passive = bool(np.any(m.dof_damping[rm.tracked_dadr] > 0) or np.any(m.dof_frictionloss[rm.tracked_dadr] > 0))
+    metrics: dict[str, Any] = {
+        "fell": fall.fell,
+        "min_zmp_margin_m": float(z.margin_m.min()),
+        "zmp_outside_fraction": float(np.mean(z.margin_m < 0.0)),
+        "max_torque_demand_ratio": torque.max_ratio,
+        "torque_saturation_fraction": torque.saturation_fraction,
+        "joint_rmse_rad": mt.joint_rmse(q_sim[during], tr.q_ref[during]),
+        "hand_error_m": hands.rms_m,
+        "self_collision_steps": int(np.count_nonzero(self_contacts > 0)),
+        "sim_time_s": float(T * rm.dt),
+        "wall_time_s": tr.wall_time_s,
+        # extras
+        "hand_error_max_m": hands.max_m,
+        "hand_error_is": "RMS over the motion's 1 kHz samples and both hands of |p_sim - p_plan|, pelvis frame",
+        "pelvis_drop_m": fall.pelvis_drop_m,
+        "fall_time_s": fall.first_fall_time_s,
+        "non_foot_floor_contact": fall.non_foot_floor_contact,
+        "median_zmp_margin_m": float(np.median(z.margin_m)),
+        "max_torque_demand_ratio_per_joint": dict(zip(names, map(float, torque.max_ratio_per_joint), strict=True)),
+        "torque_saturation_fraction_per_joint": dict(
+            zip(names, map(float, torque.saturation_fraction_per_joint), strict=True)
+        ),
+        "leg_max_torque_demand_ratio": legs.max_ratio,
+        "leg_torque_saturation_fraction": legs.saturation_fraction,
+        "torque_demand_is": (
+            "sum of the joint's position (kp), velocity (kv) and feed-forward (plan RNEA) actuators before "
+            "MuJoCo's clamp at the effort limit; upper-body joints; "
+            + ("passive joint damping/friction kept in the model" if passive else "no passive joint damping/friction")
+        ),
+        "rate_hz": 1.0 / rm.dt,
+        "settle_s": settle_steps * rm.dt,
+        "motion_s": motion_steps * rm.dt,
+        "hold_s": (T - settle_steps - motion_steps) * rm.dt,
+        "no_support_margin_m": mt.NO_SUPPORT_MARGIN_M,
+    }
+    series = ReplaySeries(
+        times=tr.times,
+        joint_names=names,
+        q=q_sim,
+        q_ref=tr.q_ref,
+        tau_demand=tr.tau_demand,
+        tau_applied=tr.tau_applied,
+        tau_limit=rm.tracked_limit,
+        zmp_xy=zmp,
+        zmp_margin_m=margin,
+        qpos=tr.qpos,
+        corners_xy=tr.corners[..., :2],
+        foot_contact=feet,
+        settle_s=settle_steps * rm.dt,
+        motion_s=motion_steps * rm.dt,
+    )
+    return metrics, series
+
+
+def floor_wrench(
+    model: mujoco.MjModel, data: mujoco.MjData, floor_geom: str = "floor"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Net force and moment about the world origin that the floor exerts on the robot, summed
+    over `data.contact` with `mj_contactForce` (the per-contact route; the replay's contact
+    sensor is the same sum done in C)."""
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor_geom)
+    force, torque = np.zeros(3), np.zeros(3)
+    f6 = np.zeros(6)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if floor not in (c.geom1, c.geom2) or c.efc_address < 0:
+            continue
+        mujoco.mj_contactForce(model, data, i, f6)
+        frame = c.frame.reshape(3, 3)  # rows: normal, tangents (world)
+        f = frame.T @ f6[:3]  # force of geom1 on geom2, world
+        t = frame.T @ f6[3:]
+        if c.geom2 == floor:  # we want the floor on the robot
+            f, t = -f, -t
+        force += f
+        torque += t + np.cross(c.pos, f)
+    return force, torque
