@@ -1,0 +1,198 @@
+"""Uniform clamped B-splines q(t) = Q_B B(t) (the seed's eq. 21-24) and their banded normal equations.
+
+The coefficients of a J-joint spline are a [n_coef, J] array C; q(t) = sum_i B_i(t) C[i]. With
+clamped knots (k + 1 repeated at each end) and degree k = 4, fixing C[0] = C[1] = C[2] = q0 gives
+q = q0, qd = 0, qdd = 0 at the start (likewise the last three at the end): the boundary conditions of
+eq. (3) hold exactly by construction.
+
+Each time t in knot interval m touches the k + 1 coefficients m .. m + k. Ordering the unknowns
+coefficient-major (x[i * J + j] = C[i, j]) makes every Gauss-Newton normal matrix banded with
+half-bandwidth (k + 1) * J - 1; `BandAssembler` scatters per-interval dense blocks into LAPACK
+upper band storage for `scipy.linalg.cholesky_banded`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.interpolate import BSpline
+
+DEGREE = 4
+N_FIXED = 3  # coefficients fixed at each end by q = q0, qd = qdd = 0
+
+
+def uniform_knots(duration: float, spacing: float, k: int = DEGREE) -> np.ndarray:
+    """Clamped knots on [0, duration], interior spacing as close to `spacing` as divides it."""
+    if duration <= 0 or spacing <= 0:
+        raise ValueError("duration and knot spacing must be positive")
+    m = max(1, int(np.ceil(duration / spacing - 1e-9)))
+    inner = np.linspace(0.0, duration, m + 1)
+    return np.concatenate([np.zeros(k), inner, np.full(k, duration)])
+
+
+def n_coefficients(knots: np.ndarray, k: int = DEGREE) -> int:
+    return len(knots) - k - 1
+
+
+def n_intervals(knots: np.ndarray, k: int = DEGREE) -> int:
+    return len(knots) - 2 * k - 1
+
+
+class Basis(NamedTuple):
+    """The k + 1 non-zero basis functions at each time: coefficients span[n] .. span[n] + k."""
+
+    times: np.ndarray  # [n]
+    span: np.ndarray  # [n] first coefficient index (= knot interval index)
+    b: np.ndarray  # [n, k+1] B(t)
+    bd: np.ndarray  # [n, k+1] dB/dt
+    bdd: np.ndarray  # [n, k+1] d2B/dt2
+    matrices: tuple[sp.csr_array, sp.csr_array, sp.csr_array]  # the same as sparse [n, n_coef]
+
+
+def basis(knots: np.ndarray, times: np.ndarray, k: int = DEGREE) -> Basis:
+    """Values and first two derivatives of the basis at `times` (scipy design matrices; the
+    derivatives through scipy's derivative splines of the identity-coefficient spline)."""
+    times = np.clip(np.asarray(times, dtype=float), knots[k], knots[-k - 1])
+    nc = n_coefficients(knots, k)
+    ident = BSpline(knots, np.eye(nc), k)
+    mats = [BSpline.design_matrix(times, knots, k)]
+    for nu in (1, 2):
+        der = ident.derivative(nu)
+        nd = len(der.t) - der.k - 1
+        dm = BSpline.design_matrix(times, der.t, der.k)
+        mats.append(sp.csr_array(dm @ sp.csr_array(der.c[:nd])))
+    m = n_intervals(knots, k)
+    span = np.clip(np.searchsorted(knots, times, side="right") - k - 1, 0, m - 1)
+    locals_ = []
+    for mat in mats:
+        coo = mat.tocoo()
+        loc = np.zeros((len(times), k + 1))
+        off = coo.col - span[coo.row]
+        keep = (off >= 0) & (off <= k)
+        np.add.at(loc, (coo.row[keep], off[keep]), coo.data[keep])
+        locals_.append(loc)
+    return Basis(times, span, *locals_, tuple(mats))
+
+
+def evaluate(bas: Basis, coefs: np.ndarray, nu: int = 0) -> np.ndarray:
+    """q (nu=0), qd (1) or qdd (2) at the basis' times: [n, J]."""
+    return bas.matrices[nu] @ coefs
+
+
+def rest_coefficients(coefs_free: np.ndarray, q_start: np.ndarray, q_end: np.ndarray) -> np.ndarray:
+    """Full [n_coef, J] coefficients: the free interior ones between three fixed at each end."""
+    j = len(q_start)
+    return np.concatenate([np.tile(q_start, (N_FIXED, 1)), coefs_free.reshape(-1, j), np.tile(q_end, (N_FIXED, 1))])
+
+
+def spline(knots: np.ndarray, coefs: np.ndarray, k: int = DEGREE) -> BSpline:
+    return BSpline(knots, coefs, k, extrapolate=False)
+
+
+class BandAssembler:
+    """Sums of per-interval blocks as one symmetric banded matrix over all n_coef * J unknowns
+    (coefficient-major), in LAPACK lower band storage [(k+1)J, n_coef J] for cholesky_banded.
+
+    The entry (row, col) of interval m's block lands at flat index off + m * J of the band, with `off`
+    fixed per block layout, so a set of intervals is scattered with a few fancy-indexed adds: the
+    intervals m and m + k + 1 never overlap, so each of k + 1 phases has no duplicate index.
+    Block layouts: "rsab" [.., k+1, k+1, J, J] (kron(B B^T, A) from kron_products) and "rasb"
+    [.., (k+1)J, (k+1)J] (outer products of coefficient-major row vectors)."""
+
+    def __init__(self, n_coef: int, n_joints: int, k: int = DEGREE):
+        self.n_coef, self.j, self.k = n_coef, n_joints, k
+        self.w = (k + 1) * n_joints  # block width
+        self.u = self.w - 1  # half-bandwidth
+        self.n = n_coef * n_joints
+        self.m_int = n_coef - k
+        j, kp = n_joints, k + 1
+        r, s_, a, b = np.meshgrid(*(np.arange(kp), np.arange(kp), np.arange(j), np.arange(j)), indexing="ij")
+        self._layouts = {}
+        for name, row, col in (
+            ("rsab", r * j + a, s_ * j + b),
+            ("rasb", (r * j + a).transpose(0, 2, 1, 3), (s_ * j + b).transpose(0, 2, 1, 3)),
+        ):
+            row, col = row.reshape(-1), col.reshape(-1)
+            sel = np.flatnonzero(row >= col)
+            self._layouts[name] = (sel, (row[sel] - col[sel]) * self.n + col[sel])
+        # diagonal-in-joint blocks [.., k+1, k+1, J]: entries (r, s, a, a)
+        r2, s2, a2 = np.meshgrid(np.arange(kp), np.arange(kp), np.arange(j), indexing="ij")
+        row, col = (r2 * j + a2).reshape(-1), (s2 * j + a2).reshape(-1)
+        sel = np.flatnonzero(row >= col)
+        self._layouts["rsa"] = (sel, (row[sel] - col[sel]) * self.n + col[sel])
+
+    def zeros(self) -> np.ndarray:
+        return np.zeros((self.u + 1, self.n))
+
+    def add(self, ab: np.ndarray, blocks: np.ndarray, layout: str, intervals: np.ndarray | None = None) -> None:
+        """ab += blocks (one per interval in `intervals`, default all), read in `layout`."""
+        sel, off = self._layouts[layout]
+        if intervals is None:
+            intervals = np.arange(self.m_int)
+        flat_ab = ab.reshape(-1)
+        vals = blocks.reshape(len(intervals), -1)[:, sel]
+        phase = intervals % (self.k + 1)
+        for p in range(self.k + 1):
+            rows = np.flatnonzero(phase == p)
+            if len(rows):
+                flat_ab[off[None, :] + (intervals[rows] * self.j)[:, None]] += vals[rows]
+
+    def free(self, ab: np.ndarray, n_fixed: int = N_FIXED) -> np.ndarray:
+        """The band over the unknowns without the first and last n_fixed coefficients (lower storage
+        reads only entries inside the matrix, so slicing columns is enough)."""
+        nf = n_fixed * self.j
+        out = np.ascontiguousarray(ab[:, nf:-nf])
+        # entries below the last free row belong to fixed unknowns: zero them (LAPACK would ignore
+        # the part outside the matrix, but keep it clean)
+        for d in range(1, self.u + 1):
+            out[d, out.shape[1] - d :] = 0.0
+        return out
+
+
+def grouped_products(span: np.ndarray, left: np.ndarray, right: np.ndarray, m_int: int) -> np.ndarray:
+    """Sum over the samples n of each knot interval of outer(left[n], right[n]): [m_int, X, Y]."""
+    out = np.zeros((m_int, left.shape[1], right.shape[1]))
+    intervals, sums = grouped_products_compact(span, left, right)
+    out[intervals] = sums
+    return out
+
+
+def grouped_products_compact(span: np.ndarray, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same sums for the intervals that hold samples only: (intervals, [len, X, Y]).
+
+    Samples are sorted by interval and padded, then one batched matrix product does the sums."""
+    intervals, inverse, counts = np.unique(span, return_inverse=True, return_counts=True)
+    n = len(span)
+    if n == 0:
+        return intervals, np.zeros((0, left.shape[1], right.shape[1]))
+    order = np.argsort(inverse, kind="stable")
+    grp = inverse[order]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(n) - starts[grp]
+    r = int(counts.max())
+    lp = np.zeros((len(intervals), r, left.shape[1]))
+    rp = np.zeros((len(intervals), r, right.shape[1]))
+    lp[grp, slot] = left[order]
+    rp[grp, slot] = right[order]
+    return intervals, np.matmul(lp.transpose(0, 2, 1), rp)
+
+
+def kron_blocks(span: np.ndarray, b1: np.ndarray, b2: np.ndarray, mats: np.ndarray, m_int: int) -> np.ndarray:
+    """Per-interval sums of kron(b1_n b2_n^T, mats_n) in "rsab" layout [m_int, k+1, k+1, J, J].
+
+    b1, b2: [n, k+1] basis rows, mats: [n, J, J] (e.g. Jp^T Jp of the keypoint term). Grouped by
+    interval with one batched product, never [n, (k+1)J, (k+1)J] per-sample blocks."""
+    n, kp1 = b1.shape
+    j = mats.shape[1]
+    bb = (b1[:, :, None] * b2[:, None, :]).reshape(n, -1)
+    return grouped_products(span, bb, mats.reshape(n, -1), m_int).reshape(m_int, kp1, kp1, j, j)
+
+
+def diag_blocks(span: np.ndarray, b1: np.ndarray, b2: np.ndarray, weights: np.ndarray, m_int: int) -> np.ndarray:
+    """Per-interval sums of kron(b1_n b2_n^T, diag(weights_n)), weights [n, J], in "rsa" layout
+    [m_int, k+1, k+1, J]."""
+    n, kp1 = b1.shape
+    bb = (b1[:, :, None] * b2[:, None, :]).reshape(n, -1)
+    return grouped_products(span, bb, weights, m_int).reshape(m_int, kp1, kp1, weights.shape[1])

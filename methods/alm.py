@@ -1,0 +1,606 @@
+"""The seed paper's method (Suleiman et al. 2008): re-timing, quartic B-splines, augmented Lagrangian.
+
+1. Algorithm 1 (bench.retime) stretches the frame intervals until q_c respects the joint speed
+   limits: the new time axis t_n (plus a lead-in from the rest posture and a lead-out back to it).
+2. q(t) = Q_B B(t), a quartic clamped B-spline with uniform knots (bench.bspline); its first and
+   last three coefficients are the rest postures, so q = q0/qf, qd = qdd = 0 at both ends (the
+   boundary rows of H in eq. 11 hold by construction, and so does the dynamics row: tau is RNEA of
+   the spline's q, qd, qdd).
+3. Problem (12): L = mean over frames of ||q(t_n) - q_c[n]||^2 + sigma ||P(t_n) - P_c[n]||^2 (the
+   seed's L divided by N, so the penalty schedule does not depend on the clip length), plus a tiny
+   acceleration regulariser; G: |tau| <= margin tau_max and |qd| <= margin qd_max on a constraint
+   grid finer than the knots, and q bounds on the B-spline coefficients (the convex-hull property
+   makes them hold at every instant, not just at samples).
+4. Augmented Lagrangian, eq. (13)-(16): inner Gauss-Newton on the stacked residuals with banded
+   normal equations (coefficient-major unknowns, half-bandwidth 5J - 1, LAPACK band Cholesky),
+   multiplier updates lambda <- max(0, lambda + sigma g), sigma <- alpha sigma up to sigma_bar.
+5. Gradients: pinocchio's analytic RNEA derivatives and frame Jacobians chained with the basis and
+   its derivatives (eq. 24), or the same gradients by finite differences (`gradient="fd"`).
+6. Certification: a 1 kHz re-sampling; inter-sample violations add those times to the constraint
+   grid and the solve resumes warm-started. `ok` only when the independent plan check passes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_solve_banded, cholesky_banded
+
+from bench import bspline
+from bench.motion import Motion
+from bench.problem import Problem
+from bench.retime import retime
+from methods import MethodResult
+
+CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
+CERTIFY_Q_TOL = 1e-6  # rad
+
+
+@dataclass(frozen=True)
+class Config:
+    gradient: Literal["analytic", "fd"] = "analytic"
+    knot_dt: float = 0.04  # s between B-spline knots
+    constraint_per_knot: int = 3  # constraint samples per knot interval (before refinement)
+    retime_safety: float = 1.0  # Algorithm 1 bound: safety * qd_max
+    lead_s: float | None = None  # lead-in/out from/to the rest postures, s (None: from the distance)
+    lead_min_s: float = 0.5
+    margin: float = 0.995  # the solver aims at this fraction of each torque and speed limit
+    q_margin_rad: float = 1e-4  # and this far inside the position bounds
+    sigma0: float = 10.0  # eq. (16): initial penalty
+    alpha: float = 10.0  # eq. (16): sigma^{k+1} = alpha sigma^k, alpha in [5, 10]
+    sigma_bar: float = 1e7  # eq. (16): threshold above which sigma stops growing
+    max_outer: int = 12
+    max_inner: int = 12
+    feas_tol: float = 2e-4  # ||psi||_inf (normalised by the limits) at convergence
+    accel_weight: float = 1e-7  # regulariser: weight of mean ||qdd||^2 (rad^2/s^4)
+    max_refinements: int = 5
+    check_rate_hz: float = 1000.0
+    fd_step: float = 1e-6
+
+
+class _Sampling(NamedTuple):
+    frames: bspline.Basis
+    cons: bspline.Basis
+    reg: bspline.Basis
+
+
+def _rnea_all(model, data, q, v, a, out):
+    for i in range(len(q)):
+        out[i] = pin.rnea(model, data, q[i], v[i], a[i])
+    return out
+
+
+class _Solver:
+    """Problem (12) on one spline basis; evaluations are batched loops over the samples."""
+
+    def __init__(self, problem: Problem, cfg: Config, knots, frame_times, cons_times, lo, hi):
+        self.p, self.cfg = problem, cfg
+        self.model = problem.model
+        self.data = self.model.createData()
+        self.J = problem.n_joints
+        self.knots = knots
+        self.nc = bspline.n_coefficients(knots)
+        self.m_int = bspline.n_intervals(knots)
+        self.band = bspline.BandAssembler(self.nc, self.J)
+        self.fids = [self.model.getFrameId(f) for f in problem.keypoint_frames]
+        self.K = len(self.fids)
+        self.N = problem.n_frames
+        self.frames = bspline.basis(knots, frame_times)
+        self.reg = bspline.basis(knots, cons_times)
+        self.lo, self.hi = lo, hi
+        self.tau_lim = cfg.margin * problem.limits.tau_max
+        self.qd_lim = cfg.margin * problem.limits.qd_max
+        self.w_track = 1.0 / self.N
+        self.w_kp = problem.sigma / self.N
+        self.w_acc = cfg.accel_weight / len(cons_times)
+        # constant Hessian: joint tracking + acceleration regulariser (2 x the least-squares weights)
+        f, r = self.frames, self.reg
+        ones_f = np.full((len(f.times), self.J), 2 * self.w_track)
+        ones_r = np.full((len(r.times), self.J), 2 * self.w_acc)
+        self.ab_const = self.band.zeros()
+        self.band.add(self.ab_const, bspline.diag_blocks(f.span, f.b, f.b, ones_f, self.m_int), "rsa")
+        self.band.add(self.ab_const, bspline.diag_blocks(r.span, r.bdd, r.bdd, ones_r, self.m_int), "rsa")
+        self.set_constraint_times(cons_times)
+        self.n_free = (self.nc - 2 * bspline.N_FIXED) * self.J
+        self.stats = {"rnea": 0, "rnea_derivatives": 0, "fk": 0, "jacobians": 0, "fd_rnea": 0, "fd_fk": 0}
+
+    def set_constraint_times(self, times):
+        self.cons = bspline.basis(self.knots, np.sort(times))
+
+    # --- evaluation -------------------------------------------------------------------------
+    def coefs(self, x):
+        return bspline.rest_coefficients(x, self.p.q_start, self.p.q_end)
+
+    def keypoints(self, qf, jac: bool):
+        n, K = len(qf), self.K
+        P = np.empty((n, K, 3))
+        Jp = np.empty((n, 3 * K, self.J)) if jac else None
+        m, d = self.model, self.data
+        if jac and self.cfg.gradient == "fd":
+            return self._keypoints_fd(qf)
+        for i in range(n):
+            if jac:
+                pin.computeJointJacobians(m, d, qf[i])
+                for k, fid in enumerate(self.fids):
+                    P[i, k] = pin.updateFramePlacement(m, d, fid).translation
+                    Jp[i, 3 * k : 3 * k + 3] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            else:
+                pin.forwardKinematics(m, d, qf[i])
+                for k, fid in enumerate(self.fids):
+                    P[i, k] = pin.updateFramePlacement(m, d, fid).translation
+        self.stats["jacobians" if jac else "fk"] += n
+        return P, Jp
+
+    def _fk(self, q, out):
+        pin.forwardKinematics(self.model, self.data, q)
+        for k, fid in enumerate(self.fids):
+            out[k] = pin.updateFramePlacement(self.model, self.data, fid).translation
+
+    def _keypoints_fd(self, qf):
+        n, K, h = len(qf), self.K, self.cfg.fd_step
+        P = np.empty((n, K, 3))
+        Jp = np.empty((n, 3 * K, self.J))
+        Ph = np.empty((K, 3))
+        for i in range(n):
+            self._fk(qf[i], P[i])
+            qh = qf[i].copy()
+            for j in range(self.J):
+                qh[j] += h
+                self._fk(qh, Ph)
+                qh[j] -= h
+                Jp[i, :, j] = ((Ph - P[i]) / h).reshape(-1)
+        self.stats["fd_fk"] += n * (self.J + 1)
+        return P, Jp
+
+    def tau_derivatives(self, q, v, a):
+        n, J = len(q), self.J
+        A = np.empty((n, J, J))
+        Bv = np.empty((n, J, J))
+        M = np.empty((n, J, J))
+        m, d = self.model, self.data
+        if self.cfg.gradient == "fd":
+            h = self.cfg.fd_step
+            for i in range(n):
+                t0 = pin.rnea(m, d, q[i], v[i], a[i]).copy()
+                for arr, which in ((A, 0), (Bv, 1), (M, 2)):
+                    x = [q[i].copy(), v[i].copy(), a[i].copy()]
+                    for j in range(J):
+                        x[which][j] += h
+                        arr[i, :, j] = (pin.rnea(m, d, x[0], x[1], x[2]) - t0) / h
+                        x[which][j] -= h
+            self.stats["fd_rnea"] += n * (3 * J + 1)
+        else:
+            for i in range(n):
+                dq, dv, da = pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
+                A[i] = dq
+                Bv[i] = dv
+                M[i] = np.triu(da) + np.triu(da, 1).T
+            self.stats["rnea_derivatives"] += n
+        return A, Bv, M
+
+    def evaluate(self, x, lam, rho, need_grad: bool):
+        """Merit (eq. 13 with H = 0 by construction) and, if asked, its gradient and GN Hessian."""
+        C = self.coefs(x)
+        f, c = self.frames, self.cons
+        qf = bspline.evaluate(f, C)
+        rq = qf - self.p.q_ref
+        P, Jp = self.keypoints(qf, need_grad)
+        rp = (P - self.p.keypoints_ref).reshape(len(qf), -1)
+        qdd_r = bspline.evaluate(self.reg, C, 2)
+        qs, vs, as_ = (bspline.evaluate(c, C, nu) for nu in range(3))
+        tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
+        self.stats["rnea"] += len(qs)
+        g = self.constraints(x, tau, vs)
+        lam_t, lam_v, lam_q = lam
+        phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
+        L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2)
+        merit = L + self.w_acc * np.sum(qdd_r**2) + 0.5 * rho * sum(np.sum(p**2) for p in phi)
+        if not need_grad:
+            return merit, L, g
+        # gradient wrt all coefficients [nc, J]
+        grad = f.matrices[0].T @ (2 * self.w_track * rq)
+        grad += f.matrices[0].T @ np.einsum("nij,ni->nj", Jp, 2 * self.w_kp * rp)
+        grad += self.reg.matrices[2].T @ (2 * self.w_acc * qdd_r)
+        ph_t, ph_v, ph_q = phi  # each [2, ...]: upper and lower bound
+        w_t = rho * (ph_t[0] - ph_t[1]) / self.tau_lim
+        w_v = rho * (ph_v[0] - ph_v[1]) / self.qd_lim
+        act_t = (ph_t[0] > 0) | (ph_t[1] > 0)
+        rows_t = np.flatnonzero(act_t.any(axis=1))
+        ab = self.ab_const.copy()
+        jtj = np.einsum("nki,nkj->nij", Jp, Jp) * (2 * self.w_kp)
+        self.band.add(ab, bspline.kron_blocks(f.span, f.b, f.b, jtj, self.m_int), "rsab")
+        if len(rows_t):
+            A, Bv, M = self.tau_derivatives(qs[rows_t], vs[rows_t], as_[rows_t])
+            wt = w_t[rows_t]
+            sub = [mat[rows_t] for mat in c.matrices]
+            grad += sub[0].T @ np.einsum("nij,ni->nj", A, wt)
+            grad += sub[1].T @ np.einsum("nij,ni->nj", Bv, wt)
+            grad += sub[2].T @ np.einsum("nij,ni->nj", M, wt)
+            # eq. (24): rows dtau_j/dC_local[(r, j')] of the active (sample, joint) pairs, x sqrt(rho)/lim
+            si, ji = np.nonzero(act_t[rows_t])
+            samp = rows_t[si]
+            G = (
+                A[si, ji][:, None, :] * c.b[samp][:, :, None]
+                + Bv[si, ji][:, None, :] * c.bd[samp][:, :, None]
+                + M[si, ji][:, None, :] * c.bdd[samp][:, :, None]
+            ).reshape(len(si), -1) * (np.sqrt(rho) / self.tau_lim[ji])[:, None]
+            iv, blk = bspline.grouped_products_compact(c.span[samp], G, G)
+            self.band.add(ab, blk, "rasb", iv)
+        act_v = (ph_v[0] > 0) | (ph_v[1] > 0)
+        grad += c.matrices[1].T @ w_v
+        rows_v = np.flatnonzero(act_v.any(axis=1))
+        if len(rows_v):
+            hv = act_v[rows_v] * (rho / self.qd_lim**2)
+            bdv = c.bd[rows_v]
+            iv, blk = bspline.grouped_products_compact(
+                c.span[rows_v], (bdv[:, :, None] * bdv[:, None, :]).reshape(len(rows_v), -1), hv
+            )
+            self.band.add(ab, blk, "rsa", iv)
+        # position bounds on the free coefficients (diagonal)
+        grad_free = grad[bspline.N_FIXED : -bspline.N_FIXED].reshape(-1) + rho * (ph_q[0] - ph_q[1])
+        ab_free = self.band.free(ab)
+        ab_free[0] += rho * ((ph_q[0] > 0) | (ph_q[1] > 0))
+        return merit, L, g, grad_free, ab_free
+
+    def constraints(self, x, tau, vs):
+        """G of eq. (11), normalised: each row <= 0 is feasible. (tau, qd, coefficient bounds)."""
+        t = tau / self.tau_lim
+        v = vs / self.qd_lim
+        return (np.stack([t - 1, -t - 1]), np.stack([v - 1, -v - 1]), np.stack([x - self.hi_x, self.lo_x - x]))
+
+    def set_bounds_x(self):
+        nfree = self.nc - 2 * bspline.N_FIXED
+        self.hi_x = np.tile(self.hi, nfree)
+        self.lo_x = np.tile(self.lo, nfree)
+
+
+class _Outcome(NamedTuple):
+    x: np.ndarray
+    lam: tuple
+    rho: float
+    converged: bool
+    inner: int
+    outer_log: list
+    violation: float
+
+
+def _inner(solver: _Solver, x, lam, rho, cfg: Config):
+    it = 0
+    merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
+    for it in range(1, cfg.max_inner + 1):
+        ab[0] += 1e-10 + 1e-9 * ab[0]
+        try:
+            cb = cholesky_banded(ab, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            ab[0] += 1e-6 * (1 + ab[0])
+            cb = cholesky_banded(ab, lower=True, check_finite=False)
+        dx = -cho_solve_banded((cb, True), grad, check_finite=False)
+        slope = float(grad @ dx)
+        if -slope < 1e-9 * max(merit, 1e-12) + 1e-14:
+            break
+        step = 1.0
+        for _ in range(12):
+            m_new, *_ = solver.evaluate(x + step * dx, lam, rho, False)
+            if m_new <= merit + 1e-4 * step * slope:
+                break
+            step *= 0.5
+        else:
+            break
+        x = x + step * dx
+        done = merit - m_new < 1e-7 * max(merit, 1e-12) and step == 1.0
+        if done or it == cfg.max_inner:
+            break
+        merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
+    return x, it
+
+
+def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome:
+    """Eq. (13)-(16): minimise the augmented Lagrangian in x, update the multipliers and sigma."""
+    inner_total = 0
+    converged = False
+    viol = np.inf
+    for _ in range(cfg.max_outer):
+        x, it = _inner(solver, x, lam, rho, cfg)
+        inner_total += it
+        _, L, g = solver.evaluate(x, lam, rho, False)
+        psi = [np.maximum(gi, -li / rho) for gi, li in zip(g, lam, strict=True)]
+        psi_inf = max(float(np.abs(p).max()) for p in psi)
+        viol = max(float(gi.max()) for gi in g)
+        lam = tuple(np.maximum(0.0, li + rho * gi) for gi, li in zip(g, lam, strict=True))
+        outer_log.append(
+            {"sigma": rho, "objective": float(L), "violation": max(viol, 0.0), "psi": psi_inf, "inner": it}
+        )
+        if psi_inf <= cfg.feas_tol:
+            converged = True
+            break
+        if rho < cfg.sigma_bar:
+            rho = min(rho * cfg.alpha, cfg.sigma_bar)
+    return _Outcome(x, lam, rho, converged, inner_total, outer_log, viol)
+
+
+class DenseCheck(NamedTuple):
+    times: np.ndarray
+    tau_ratio: np.ndarray  # [T, J] |tau| / tau_max
+    qd_ratio: np.ndarray
+    q_violation: np.ndarray  # [T, J] rad outside the bounds (0 inside)
+    tau: np.ndarray
+
+
+def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
+    """The trajectory at `rate_hz` (both ends included): RNEA torques and limit ratios."""
+    n = int(np.ceil(t_end * rate_hz)) + 1
+    t = np.linspace(0.0, t_end, n)
+    q, v, a = spl(t), spl(t, 1), spl(t, 2)
+    tau = _rnea_all(model, model.createData(), q, v, a, np.empty_like(q))
+    qv = np.maximum(0.0, np.maximum(q - limits.q_max, limits.q_min - q))
+    return DenseCheck(t, np.abs(tau) / limits.tau_max, np.abs(v) / limits.qd_max, qv, tau)
+
+
+def _violating_times(chk: DenseCheck, threshold: float) -> np.ndarray:
+    """Times of the local maxima of each joint's torque/speed ratio above `threshold`."""
+    out = []
+    for r in (chk.tau_ratio, chk.qd_ratio):
+        over = r > threshold
+        if not over.any():
+            continue
+        peak = np.zeros_like(over)
+        peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
+        peak[[0, -1]] = True
+        sel = np.nonzero(over & peak)[0]
+        out.append(chk.times[sel])
+    return np.unique(np.concatenate(out)) if out else np.array([])
+
+
+def _static_over(problem: Problem, poses: np.ndarray) -> np.ndarray:
+    """|gravity torque| / tau_max for each pose: [n, J]."""
+    m, d = problem.model, problem.model.createData()
+    g = np.array([pin.computeGeneralizedGravity(m, d, q) for q in poses])
+    return np.abs(g) / problem.limits.tau_max
+
+
+def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
+    try:
+        from bench.plancheck import check_plan  # the independent check (issue 4)
+    except ImportError:
+        check_plan = None
+    if check_plan is not None:
+        pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
+        res = {
+            "checker": "bench.plancheck.check_plan",
+            "max_torque_ratio": float(pc.max_torque_ratio),
+            "max_velocity_ratio": float(pc.max_velocity_ratio),
+            "max_position_violation_rad": float(pc.max_position_violation_rad),
+        }
+    else:
+        chk = dense_check(problem.model, problem.limits, motion.spline, motion.t_end, rate_hz)
+        res = {
+            "checker": "methods.alm.dense_check (bench.plancheck not available)",
+            "max_torque_ratio": float(chk.tau_ratio.max()),
+            "max_velocity_ratio": float(chk.qd_ratio.max()),
+            "max_position_violation_rad": float(chk.q_violation.max()),
+        }
+    res["passed"] = bool(
+        res["max_torque_ratio"] <= CERTIFY_TOL
+        and res["max_velocity_ratio"] <= CERTIFY_TOL
+        and res["max_position_violation_rad"] <= CERTIFY_Q_TOL
+    )
+    return res
+
+
+def lead_time(q_from: np.ndarray, q_to: np.ndarray, qd_max: np.ndarray, minimum: float) -> float:
+    """Time to move between postures at well under the speed limits (a smooth profile peaks near
+    1.9 x the mean speed; 2.5 x leaves room)."""
+    return float(max(minimum, 2.5 * np.max(np.abs(q_to - q_from) / qd_max)))
+
+
+def retarget(problem: Problem, config: Config) -> MethodResult:
+    """Solve problem (12) for `problem`; one BLAS thread (the band solves are small, threads only
+    contend with the runner's other workers)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it BLAS keeps its own thread count
+        return _retarget(problem, config)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _retarget(problem, config)
+
+
+def _retarget(problem: Problem, config: Config) -> MethodResult:
+    t0 = time.perf_counter()
+    cfg = config
+    lim = problem.limits
+    J = problem.n_joints
+    names = problem.joint_names
+    log: dict = {"gradient": cfg.gradient}
+
+    def fail(status, message, motion=None, iterations=0):
+        log["timings_s"] = {"total": time.perf_counter() - t0}
+        return MethodResult(status, motion, iterations, time.perf_counter() - t0, message, log)
+
+    # rest postures must lie within the bounds and be holdable at rest
+    for label, q in (("start", problem.q_start), ("end", problem.q_end)):
+        out = np.flatnonzero((q < lim.q_min - CERTIFY_Q_TOL) | (q > lim.q_max + CERTIFY_Q_TOL))
+        if len(out):
+            return fail("infeasible", f"the {label} rest posture is outside the bounds of {names[out[0]]}")
+    rest_static = _static_over(problem, np.stack([problem.q_start, problem.q_end]))
+    if rest_static.max() > 1.0:
+        j = int(np.argmax(rest_static.max(axis=0)))
+        return fail(
+            "infeasible",
+            f"holding the rest posture needs {rest_static[:, j].max():.2f} x the torque limit of {names[j]}",
+        )
+    ref_static = _static_over(problem, np.clip(problem.q_ref, lim.q_min, lim.q_max))
+    static_joints = [names[j] for j in np.flatnonzero(ref_static.max(axis=0) > 1.0)]
+    log["static_reference"] = {
+        "max_gravity_torque_ratio": float(ref_static.max()),
+        "joints_over_limit": static_joints,
+        "frames_over_limit": int((ref_static.max(axis=1) > 1.0).sum()),
+    }
+
+    # 1. Algorithm 1
+    rt = retime(problem.q_ref, problem.fps, lim.qd_max, cfg.retime_safety)
+    if cfg.lead_s is None:
+        lead_in = lead_time(problem.q_start, problem.q_ref[0], lim.qd_max, cfg.lead_min_s)
+        lead_out = lead_time(problem.q_ref[-1], problem.q_end, lim.qd_max, cfg.lead_min_s)
+    else:
+        lead_in = lead_out = float(cfg.lead_s)
+    frame_times = lead_in + rt.times
+    t_end = float(frame_times[-1] + lead_out)
+
+    # 2. the spline basis and the sample grids
+    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
+    m_int = bspline.n_intervals(knots)
+    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
+    lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
+    hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    solver = _Solver(problem, cfg, knots, frame_times, cons_times, lo, hi)
+    solver.set_bounds_x()
+
+    # initial guess: the spline closest to the re-timed q_c (the quadratic part of L), in bounds
+    nfix = bspline.N_FIXED * J
+    c0 = np.zeros((solver.nc, J))
+    c0[: bspline.N_FIXED] = problem.q_start
+    c0[-bspline.N_FIXED :] = problem.q_end
+    fm = solver.frames.matrices[0]
+    rhs = (fm.T @ (2 * solver.w_track * (problem.q_ref - fm @ c0))).reshape(-1)[nfix:-nfix]
+    ab0 = solver.band.free(solver.ab_const)
+    ab0[0] += 1e-10
+    x = cho_solve_banded((cholesky_banded(ab0, lower=True), True), rhs)
+    x = np.clip(x, solver.lo_x, solver.hi_x)
+    t_setup = time.perf_counter() - t0
+
+    # 3-6. ALM, then certification with refinement
+    def zeros_lam():
+        nc = len(solver.cons.times)
+        return (np.zeros((2, nc, J)), np.zeros((2, nc, J)), np.zeros((2, len(x))))
+
+    lam = zeros_lam()
+    rho = cfg.sigma0
+    outer_log: list = []
+    refinements: list = []
+    inner_total = 0
+    outcome = None
+    for ref in range(cfg.max_refinements + 1):
+        outcome = _alm(solver, x, lam, rho, cfg, outer_log)
+        x, lam, rho = outcome.x, outcome.lam, outcome.rho
+        inner_total += outcome.inner
+        spl = bspline.spline(knots, solver.coefs(x))
+        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
+        worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
+        new_times = _violating_times(chk, 1.0)
+        refinements.append(
+            {
+                "constraint_samples": len(solver.cons.times),
+                "dense_torque_ratio": worst_t,
+                "dense_velocity_ratio": worst_v,
+                "converged": outcome.converged,
+                "violating_peaks": len(new_times),
+            }
+        )
+        if not outcome.converged or len(new_times) == 0 or ref == cfg.max_refinements:
+            break
+        # warm start: keep the multipliers of the old samples, zeros for the new ones
+        old = solver.cons.times
+        merged = np.concatenate([old, new_times])
+        order = np.argsort(merged, kind="stable")
+        solver.set_constraint_times(merged)
+        lam = (
+            _extend(lam[0], order, len(old)),
+            _extend(lam[1], order, len(old)),
+            lam[2],
+        )
+    t_solve = time.perf_counter() - t0 - t_setup
+
+    spl = bspline.spline(knots, solver.coefs(x))
+    motion = Motion(
+        joint_names=tuple(names),
+        spline=spl,
+        interpolation="quartic B-spline, uniform knots (ALM, seed eq. 21-23)",
+        frame_times=frame_times,
+        robot=problem.robot,
+        method="alm",
+        clip=problem.clip,
+    )
+    cert = _certify(problem, motion, cfg.check_rate_hz)
+    _, L, _ = solver.evaluate(x, lam, rho, False)
+    log.update(
+        {
+            "retimed_times": rt.times.tolist(),
+            "frame_times": frame_times.tolist(),
+            "algorithm1_stretch": rt.time_stretch,
+            "algorithm1_worst_joint": names[rt.worst_joint] if rt.worst_joint >= 0 else None,
+            "lead_in_s": lead_in,
+            "lead_out_s": lead_out,
+            "time_stretch": motion.duration_s / problem.duration_s,
+            "knots": len(knots),
+            "coefficients": solver.nc * J,
+            "free_coefficients": len(x),
+            "frame_samples": problem.n_frames,
+            "constraint_samples": len(solver.cons.times),
+            "outer": outer_log,
+            "refinements": refinements,
+            "certification": cert,
+            "objective": float(L),
+            "inner_iterations": inner_total,
+            "pinocchio_calls": dict(solver.stats),
+            "timings_s": {
+                "setup": t_setup,
+                "solve": t_solve,
+                "certify": time.perf_counter() - t0 - t_setup - t_solve,
+                "total": time.perf_counter() - t0,
+            },
+        }
+    )
+    motion.meta.update({"solver": "alm", "time_stretch": log["time_stretch"]})
+    iterations = inner_total
+    if cert["passed"]:
+        msg = ""
+        if static_joints:
+            msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
+        return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
+    # why not: a limit no timing can meet (static torque), or a solve that stopped early
+    joint = int(np.argmax(np.maximum(chk.tau_ratio.max(axis=0), chk.qd_ratio.max(axis=0))))
+    sol_static = _static_over(problem, spl(chk.times[::10]))
+    if sol_static.max() > 1.0 or names[joint] in static_joints:
+        j = int(np.argmax(sol_static.max(axis=0))) if sol_static.max() > 1.0 else joint
+        over = max(float(sol_static[:, j].max()), float(ref_static[:, j].max()))
+        return fail(
+            "infeasible",
+            f"holding the poses needs {over:.2f} x the static torque limit of {names[j]}",
+            motion,
+            iterations,
+        )
+    worst = "torque" if cert["max_torque_ratio"] > cert["max_velocity_ratio"] else "velocity"
+    return MethodResult(
+        "not_converged",
+        motion,
+        iterations,
+        time.perf_counter() - t0,
+        f"{worst} limit of {names[joint]} not met (torque x{cert['max_torque_ratio']:.3f}, "
+        f"velocity x{cert['max_velocity_ratio']:.3f}) after {len(outer_log)} ALM iterations",
+        log,
+    )
+
+
+def _extend(lam: np.ndarray, order: np.ndarray, n_old: int) -> np.ndarray:
+    """Multipliers [2, n_old, J] -> [2, n_new, J] in the merged (sorted) sample order, new ones 0."""
+    full = np.zeros((lam.shape[0], len(order), lam.shape[2]))
+    full[:, :n_old] = lam
+    return full[:, order]
+
+
+class _Alm:
+    name = "alm"
+    description = "seed paper: Algorithm 1 re-timing, quartic B-splines, augmented Lagrangian, analytic RNEA gradients"
+    tags = ("optimisation", "torque-limits", "velocity-limits", "retiming", "seed")
+    Config = Config
+
+    def retarget(self, problem: Problem, config: Config) -> MethodResult:
+        return retarget(problem, config)
+
+
+METHOD = _Alm()
