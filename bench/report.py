@@ -1,0 +1,242 @@
+"""A run directory's report: `summary.md` with the comparison tables and PNG plots in `plots/`.
+
+Plots (matplotlib, Agg): the torque-ratio distribution per method (one panel per robot), the ZMP
+margin over time for one clip with every method on it, and the seed's Fig. 2 for the boxing-like
+clip cmu_02_05 on talos (via bench.figures, when that clip was run). Each plot is optional: one
+that cannot be drawn is listed in the summary with the reason, and the rest go on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bench.compare import compare_table, format_table
+from bench.results import write_atomic
+
+FIG2_CLIP = "cmu_02_05"
+FIG2_ROBOT = "talos"
+
+
+def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None = None) -> Path:
+    out_dir = Path(out_dir)
+    meta = meta or {}
+    plots_dir = out_dir / "plots"
+    plots_dir.mkdir(parents=True, exist_ok=True)
+    made: list[tuple[str, str]] = []  # (title, relative path)
+    missing: list[str] = []
+    for title, fn in (
+        ("Torque ratio per method (plan check)", plot_torque_ratio),
+        ("ZMP margin over time", plot_zmp_margin),
+        ("Seed Fig. 2: cmu_02_05 on talos", plot_fig2),
+    ):
+        try:
+            path = fn(out_dir, table, plots_dir)
+        except Exception as exc:  # noqa: BLE001 - a plot must not cost the report
+            missing.append(f"{title}: {type(exc).__name__}: {exc}")
+            continue
+        if isinstance(path, str) and path.startswith("skip:"):
+            missing.append(f"{title}: {path[5:].strip()}")
+        elif path:
+            made.append((title, Path(path).relative_to(out_dir).as_posix()))
+    text = summary_markdown(table, meta, made, missing)
+    write_atomic(out_dir / "summary.md", text.encode())
+    return out_dir / "summary.md"
+
+
+def summary_markdown(
+    table: pd.DataFrame, meta: dict[str, Any], plots: list[tuple[str, str]], missing: list[str]
+) -> str:
+    suite = meta.get("suite", {}) or {}
+    machine = meta.get("machine", {}) or {}
+    git = meta.get("git", {}) or {}
+    lines = [f"# mimicbench results: suite `{suite.get('name', '?')}`", ""]
+    lines.append(f"- generated: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    if machine:
+        lines.append(
+            f"- machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores, "
+            f"{machine.get('memory_gb', '?')} GB, {machine.get('system', '')}, Python {machine.get('python', '')}"
+        )
+    if meta.get("code_version"):
+        dirty = " (uncommitted changes)" if git.get("dirty") else ""
+        lines.append(f"- code: {meta['code_version']}, git {git.get('commit') or 'unknown'}{dirty}")
+    if meta.get("backend"):
+        lines.append(
+            f"- backend: {meta['backend']}, {meta.get('workers')} workers; "
+            f"this invocation: {meta.get('runs', len(table))} runs, {meta.get('already_done', 0)} already done, "
+            f"{meta.get('elapsed_s', '?')} s"
+        )
+    counts = table["status"].value_counts().to_dict() if len(table) else {}
+    lines.append(
+        f"- {len(table)} runs: "
+        + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("ok", "not_converged", "infeasible", "failed"))
+    )
+    lines += [
+        "",
+        "Ratios are max |value| / limit over joints and time (plan check: 1 kHz pinocchio RNEA of the "
+        "planned trajectory; > 1 breaks a limit). ZMP margin: signed distance of the simulated ZMP to the "
+        "support polygon edge, + inside, worst over the replay. Tracking RMSE: simulated vs planned joints. "
+        "Fidelity: planned motion vs the human reference. Each cell: median / worst over the runs.",
+        "",
+        "## By method",
+        "",
+        format_table(compare_table(table, "method"), "method", "md"),
+        "",
+    ]
+    robots = list(dict.fromkeys(str(r) for r in table["robot"])) if len(table) else []
+    if len(robots) > 1:
+        for robot in robots:
+            part = table[table["robot"].astype(str) == robot]
+            lines += [f"## By method, {robot}", "", format_table(compare_table(part, "method"), "method", "md"), ""]
+    lines += ["## By robot", "", format_table(compare_table(table, "robot"), "robot", "md"), ""]
+    lines += ["## By clip", "", format_table(compare_table(table, "clip"), "clip", "md"), ""]
+    if plots:
+        lines += ["## Plots", ""]
+        for title, rel in plots:
+            lines += [f"### {title}", "", f"![{title}]({rel})", ""]
+    if missing:
+        lines += ["Plots not drawn:", ""] + [f"- {m}" for m in missing] + [""]
+    bad = table[table["status"].astype(str) != "ok"] if len(table) else table
+    if len(bad):
+        lines += ["## Runs not ok", "", "| clip | robot | method | status | error |", "|---|---|---|---|---|"]
+        for _, r in bad.iterrows():
+            error = str(r.get("error", "") or "").replace("|", "\\|")
+            lines.append(f"| {r['clip']} | {r['robot']} | {r['method']} | {r['status']} | {error} |")
+        lines.append("")
+    lines += [
+        "Files: `runs.parquet` / `runs.csv` (one row per run), `motions/` (motion .npz), `rrd/` "
+        "(rerun logs: `mimicbench view DIR`), `meta.json`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _numeric(series: pd.Series) -> np.ndarray:
+    return pd.to_numeric(series, errors="coerce").to_numpy(dtype=float)
+
+
+def plot_torque_ratio(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    if "plan_max_torque_ratio" not in table.columns or table["plan_max_torque_ratio"].notna().sum() == 0:
+        return "skip: no run has a plan torque ratio"
+    plt = _pyplot()
+    robots = list(dict.fromkeys(str(r) for r in table["robot"]))
+    methods = list(dict.fromkeys(str(m) for m in table["method"]))
+    fig, axes = plt.subplots(1, len(robots), figsize=(4.5 * len(robots), 3.6), squeeze=False, sharey=True)
+    rng = np.random.default_rng(0)
+    for ax, robot in zip(axes[0], robots, strict=True):
+        part = table[table["robot"].astype(str) == robot]
+        data = [_numeric(part[part["method"].astype(str) == m]["plan_max_torque_ratio"]) for m in methods]
+        data = [d[np.isfinite(d)] for d in data]
+        positions = np.arange(1, len(methods) + 1)
+        nonempty = [i for i, d in enumerate(data) if len(d)]
+        if nonempty:
+            ax.boxplot([data[i] for i in nonempty], positions=positions[nonempty], widths=0.5, showfliers=False)
+        for i, d in enumerate(data):
+            ax.scatter(positions[i] + rng.uniform(-0.12, 0.12, len(d)), d, s=12, alpha=0.7, zorder=3)
+        ax.axhline(1.0, color="tab:red", lw=1, ls="--", label="torque limit")
+        ax.set_xticks(positions, methods, rotation=20)
+        ax.set_title(robot)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("max |tau| / tau_max (plan check)")
+    axes[0][0].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path = plots_dir / "torque_ratio_by_method.png"
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _pick_clip(table: pd.DataFrame) -> tuple[str, str] | None:
+    """The clip x robot for the ZMP plot: cmu_02_05 on talos if run, else the one with most series."""
+    if "series_path" not in table.columns:
+        return None
+    have = table[table["series_path"].notna() & (table["series_path"].astype(str) != "")]
+    if not len(have):
+        return None
+    pref = have[have["clip"].astype(str).str.startswith(FIG2_CLIP) & (have["robot"].astype(str) == FIG2_ROBOT)]
+    if len(pref):
+        return str(pref.iloc[0]["clip"]), FIG2_ROBOT
+    counts = have.groupby(["clip", "robot"]).size().sort_values(ascending=False, kind="stable")
+    clip, robot = counts.index[0]
+    return str(clip), str(robot)
+
+
+def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    pick = _pick_clip(table)
+    if pick is None:
+        return "skip: no run saved replay time series"
+    clip, robot = pick
+    plt = _pyplot()
+    part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    drawn = 0
+    for _, r in part.iterrows():
+        rel = r.get("series_path")
+        if not isinstance(rel, str) or not rel or not (out_dir / rel).is_file():
+            continue
+        with np.load(out_dir / rel) as f:
+            t, margin = f["times"], f["zmp_margin_m"]
+        ax.plot(t, 1000 * margin, lw=1, label=str(r["method"]))
+        drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return "skip: the time series files are missing"
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("replay time (s)")
+    ax.set_ylabel("ZMP margin (mm, + inside)")
+    ax.set_title(f"ZMP margin, {clip} on {robot}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = plots_dir / f"zmp_margin_{clip}_{robot}.png"
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    part = table[table["clip"].astype(str).str.startswith(FIG2_CLIP) & (table["robot"].astype(str) == FIG2_ROBOT)]
+    if not len(part):
+        return f"skip: {FIG2_CLIP} on {FIG2_ROBOT} is not in this run"
+    try:
+        from bench import figures
+    except ImportError:
+        return "skip: bench.figures is not available"
+    motions = {
+        str(r["method"]): out_dir / str(r["motion_path"])
+        for _, r in part.iterrows()
+        if isinstance(r.get("motion_path"), str) and (out_dir / str(r["motion_path"])).is_file()
+    }
+    if not motions:
+        return "skip: no motion file for it"
+    path = plots_dir / f"fig2_{FIG2_CLIP}_{FIG2_ROBOT}.png"
+    clip_path = str(part.iloc[0].get("clip_path", ""))
+    result = figures.report_fig2(clip_path=clip_path, robot=FIG2_ROBOT, motions=motions, path=path)
+    return Path(result) if result else path
+
+
+def _save(fig, path: Path) -> None:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    write_atomic(path, buf.getvalue())
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)

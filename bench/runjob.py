@@ -1,0 +1,224 @@
+"""One benchmark run, as executed inside a worker: retarget -> plan check -> replay -> rerun log.
+
+`execute(job) -> dict` returns the row's fields (flattened `retarget --json` record as plan_*,
+fidelity_*, the replay metrics as sim_*, the output paths relative to the run directory). It
+writes, under the run directory, `motions/<stem>.npz` (the motion, CONTRACT format),
+`rrd/<stem>.rrd` (the rerun log) and `series/<stem>.npz` (a few replay time series at 100 Hz for
+the report's plots). Every file is written under a temporary name and renamed when complete.
+
+Robots load once per worker (bench.robots caches them) and the clip's HumanMotion is cached per
+worker, so the three methods of one clip x robot read the clip once when they land on one worker.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.runner import Job
+
+SERIES_HZ = 100.0
+_RUNNER_REPLAY_KEYS = ("rrd", "timeseries")
+
+
+def execute(job: Job) -> dict[str, Any]:
+    if job.source == "external":
+        return _external(job)
+    return _method(job)
+
+
+@functools.lru_cache(maxsize=4)
+def _human(clip_path: str, asf: str | None):
+    from bench.clips import load_clip
+
+    return load_clip(Path(clip_path), asf=asf)
+
+
+def _method(job: Job) -> dict[str, Any]:
+    from bench import pipeline
+
+    kwargs: dict[str, Any] = {"overrides": [f"{k}={_setting_text(v)}" for k, v in job.overrides], "asf": job.asf}
+    params = inspect.signature(pipeline.retarget_clip).parameters
+    if "human" in params:  # reuse the clip read by an earlier run on this worker
+        kwargs["human"] = _human(job.clip_path, job.asf)
+    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, **kwargs)
+    row = flatten_record(rt.record)
+    motion = rt.result.motion
+    if motion is None:
+        row["status"] = "failed"
+        row["error"] = row.get("error") or "the method returned no motion"
+        return row
+    out = Path(job.out_dir)
+    row["motion_path"] = _save_motion(out, job, motion, rt.problem.model, getattr(rt.problem, "q_ref", None))
+    row.update(_replay(job, rt.robot, motion, rt.human))
+    return row
+
+
+def _external(job: Job) -> dict[str, Any]:
+    """A motion file from another tool: plan check, fidelity against the clip, replay."""
+    import time
+
+    from bench.importers import load_motion_file
+    from bench.plancheck import check_plan, fidelity
+    from bench.reference import build_problem
+    from bench.robots import load_robot
+
+    t0 = time.perf_counter()
+    imported = load_motion_file(Path(job.motion_file), job.motion_format, job.robot, job.fps)
+    robot = load_robot(job.robot)
+    motion = imported.motion
+    human = _human(job.clip_path, job.asf)
+    problem = build_problem(human, robot)
+    plan = check_plan(robot.upper_model, robot.limits, motion)
+    clip_s = problem.duration_s
+    row: dict[str, Any] = {
+        "status": "ok",
+        "error": "",
+        "solve_time_s": math.nan,
+        "iterations": math.nan,
+        "clip_duration_s": clip_s,
+        "motion_duration_s": motion.duration_s,
+        "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
+    }
+    row.update(_prefixed("plan", plan))
+    # Fidelity needs q(t_n) for the clip's frames: only when the file keeps the clip's timing
+    # (duration within 5%), comparing at the clip's frame times from the file's start.
+    if clip_s > 0 and abs(motion.duration_s - clip_s) <= 0.05 * clip_s:
+        from dataclasses import replace
+
+        aligned = replace(motion, frame_times=motion.t_start + np.asarray(problem.times) * motion.duration_s / clip_s)
+        row.update(_prefixed("fidelity", fidelity(problem, aligned)))
+    else:
+        row.update({"fidelity_joint_rmse_rad": math.nan, "fidelity_keypoint_rmse_m": math.nan})
+    row["import_format"] = imported.format
+    row["import_interpolation"] = imported.interpolation
+    row["import_ignored_joints"] = ",".join(imported.ignored_joints)
+    row["import_held_joints"] = ",".join(getattr(imported, "held_joints", ()))
+    row["import_time_s"] = time.perf_counter() - t0
+    out = Path(job.out_dir)
+    row["motion_path"] = _save_motion(out, job, motion, robot.upper_model, None)
+    row.update(_replay(job, robot, motion, human))
+    return row
+
+
+def flatten_record(record: dict[str, Any]) -> dict[str, Any]:
+    """The `retarget --json` dict as row fields: nested blocks become `<block>_<field>`."""
+    row: dict[str, Any] = {}
+    for key, value in record.items():
+        if key in ("clip", "robot", "method"):
+            continue
+        if isinstance(value, dict):
+            for sub, v in value.items():
+                row[f"{key}_{sub}"] = _cell(v)
+        else:
+            row[key] = _cell(value)
+    row["error"] = row.get("error") or ""
+    return row
+
+
+def _prefixed(prefix: str, value: Any) -> dict[str, Any]:
+    items = value._asdict() if hasattr(value, "_asdict") else dict(value)
+    return {f"{prefix}_{k}": _cell(v) for k, v in items.items()}
+
+
+def _cell(value: Any) -> Any:
+    """A parquet-friendly scalar: numbers, bools and strings stay, arrays/lists become JSON text."""
+    if value is None:
+        return None
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    if hasattr(value, "__fspath__"):
+        return str(value)
+    from bench.commands import to_jsonable
+
+    return json.dumps(to_jsonable(value))
+
+
+def _setting_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value)
+    return str(value)
+
+
+def _save_motion(out: Path, job: Job, motion, model, reference_q) -> str:
+    from bench.motion import save_motion
+    from bench.plancheck import torques
+
+    s = motion.sample(np.asarray(motion.frame_times, dtype=float))
+    tau = torques(model, s.q, s.qd, s.qdd)
+    ref = None
+    if reference_q is not None and np.shape(reference_q) == s.q.shape:
+        ref = np.asarray(reference_q, dtype=float)
+    rel = Path("motions") / f"{job.stem}.npz"
+    save_motion(out / rel, motion, tau, ref)
+    return rel.as_posix()
+
+
+def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
+    from bench.replay import replay
+
+    settings = dict(job.replay)
+    want_rrd = bool(settings.pop("rrd", True))
+    want_series = bool(settings.pop("timeseries", True))
+    out = Path(job.out_dir)
+    row: dict[str, Any] = {"rrd_path": None}
+    rrd_rel = Path("rrd") / f"{job.stem}.rrd"
+    tmp = out / "rrd" / f".{job.stem}.partial.rrd"
+    if want_rrd:
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+    result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
+    for key, value in dict(result.metrics).items():
+        row[f"sim_{key}"] = _cell(value)
+    if want_rrd and tmp.exists():
+        os.replace(tmp, out / rrd_rel)
+        row["rrd_path"] = rrd_rel.as_posix()
+    series = _series(result)
+    if want_series and series is not None:
+        row["series_path"] = _save_series(out, job, series)
+    return row
+
+
+def _series(result) -> Any:
+    """The ReplayResult's time series (the field holding `times` and `zmp_margin_m`)."""
+    if hasattr(result, "times") and hasattr(result, "zmp_margin_m"):
+        return result
+    fields = result._asdict().values() if hasattr(result, "_asdict") else ()
+    for value in fields:
+        if hasattr(value, "times") and hasattr(value, "zmp_margin_m"):
+            return value
+    return None
+
+
+def _save_series(out: Path, job: Job, series) -> str:
+    """ZMP margin and the worst torque-demand ratio over time, at 100 Hz (small, for plots)."""
+    times = np.asarray(series.times, dtype=float)
+    if len(times) < 2:
+        return ""
+    step = max(1, int(round(1.0 / (SERIES_HZ * float(np.median(np.diff(times)))))))
+    arrays = {"times": times[::step], "zmp_margin_m": np.asarray(series.zmp_margin_m, dtype=float)[::step]}
+    demand = getattr(series, "tau_demand", None)
+    limit = getattr(series, "tau_limit", None)
+    if demand is not None and limit is not None:
+        ratio = np.abs(np.asarray(demand, dtype=float)) / np.maximum(np.asarray(limit, dtype=float), 1e-9)
+        arrays["torque_demand_ratio"] = ratio.max(axis=1)[::step]
+    for name in ("settle_s", "motion_s"):
+        if hasattr(series, name):
+            arrays[name] = np.float64(getattr(series, name))
+    rel = Path("series") / f"{job.stem}.npz"
+    path = out / rel
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.partial.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    return rel.as_posix()

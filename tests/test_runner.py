@@ -1,0 +1,130 @@
+"""Runner machinery with a stand-in job function: isolation, timeouts, run keys, progress."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+from test_runner_fakes import fake_execute, register_fake_method
+
+from bench import runner
+from bench.suite import load_suite, resolve_clips
+
+
+def _suite(tmp_path: Path, body: str) -> Path:
+    path = tmp_path / "suite.toml"
+    path.write_text(body)
+    return path
+
+
+def _clips(folder: Path, names: list[str]) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for n in names:
+        p = folder / f"{n}.bvh"
+        p.write_text(f"HIERARCHY fake {n}\n")
+        paths.append(p)
+    return paths
+
+
+@pytest.fixture
+def fake_method():
+    register_fake_method()
+
+
+def _jobs(tmp_path: Path, names: list[str], timeout: float = 60, methods: str = "[methods.fake]"):
+    folder = "clips/" + "-".join(names)
+    clips = _clips(tmp_path / folder, names)
+    suite = load_suite(_suite(tmp_path, f'clips = ["{folder}"]\nrobots = ["g1"]\ntimeout_s = {timeout}\n{methods}\n'))
+    assert resolve_clips(suite, []) == [c.resolve() for c in sorted(clips)]
+    jobs, notes = runner.expand_jobs(suite, resolve_clips(suite, []), tmp_path / "out", version="test")
+    assert notes == []
+    return jobs
+
+
+def test_each_failure_is_one_failed_row_and_the_rest_goes_on(tmp_path, fake_method):
+    jobs = _jobs(tmp_path, ["ok_a", "crash", "hang", "raise", "exit", "bad", "ok_b"], timeout=4)
+    rows = {}
+    runner.run_jobs(jobs, lambda job, row: rows.setdefault(job.clip, row), execute=fake_execute, workers=2)
+    assert sorted(rows) == sorted(j.clip for j in jobs)
+    for name in ("ok_a", "ok_b"):
+        assert rows[name]["status"] in ("ok", "infeasible") and rows[name]["error"] == ""
+        assert rows[name]["plan_max_torque_ratio"] > 0
+    assert rows["crash"]["status"] == "failed" and "SIGSEGV" in rows["crash"]["error"]
+    assert rows["exit"]["status"] == "failed" and "exited with code 3" in rows["exit"]["error"]
+    assert rows["hang"]["status"] == "failed" and "timed out after 4 s" in rows["hang"]["error"]
+    assert rows["raise"] == {
+        **rows["raise"],
+        "status": "failed",
+        "error": "RuntimeError: solver exploded at iteration 7",
+    }
+    assert rows["bad"]["error"].endswith(":40: frame 12 has 3 values, expected 96")
+    for row in rows.values():
+        assert "\n" not in row["error"]
+        assert set(row) >= {"clip", "robot", "method", "status", "error", "run_key"}
+
+
+def test_run_key_follows_clip_bytes_robot_config_and_code(tmp_path, fake_method):
+    base = {j.clip: j.run_key for j in _jobs(tmp_path, ["c1", "c2"])}
+    assert len(set(base.values())) == 2
+    again = {j.clip: j.run_key for j in _jobs(tmp_path, ["c1", "c2"])}
+    assert again == base  # same inputs, same keys
+    (tmp_path / "clips" / "c1-c2" / "c1.bvh").write_text("HIERARCHY changed\n")
+    clips = resolve_clips(load_suite(tmp_path / "suite.toml"), [])
+    changed, _ = runner.expand_jobs(load_suite(tmp_path / "suite.toml"), clips, tmp_path / "out", version="test")
+    keys = {j.clip: j.run_key for j in changed}
+    assert keys["c1"] != base["c1"] and keys["c2"] == base["c2"]
+    other_code, _ = runner.expand_jobs(load_suite(tmp_path / "suite.toml"), clips, tmp_path / "out", version="x")
+    assert {j.clip: j.run_key for j in other_code}["c2"] != base["c2"]
+    tuned = _jobs(tmp_path, ["c2"], methods="[methods.fake]\ngain = 2.0")
+    assert tuned[0].run_key != base["c2"] and tuned[0].config == {"gain": 2.0, "steps": 3}
+    same_as_default = _jobs(tmp_path, ["c2"], methods="[methods.fake]\ngain = 1.0")
+    assert same_as_default[0].run_key == base["c2"]  # the full config decides, not how it is written
+    talos = load_suite(_suite(tmp_path, 'clips = ["clips/c1-c2"]\nrobots = ["talos"]\nmethods = ["fake"]\n'))
+    t_jobs, _ = runner.expand_jobs(talos, clips, tmp_path / "out", version="test")
+    assert {j.clip: j.run_key for j in t_jobs}["c2"] != base["c2"]
+
+
+def test_code_version_hashes_the_source():
+    v = runner.code_version()
+    assert v.startswith("0.1.0+") and len(v.split("+")[1]) == 12
+    assert runner.code_version() == v
+
+
+def test_unknown_robot_is_bad_input(tmp_path, fake_method):
+    from bench.errors import BadInput
+
+    _clips(tmp_path / "clips", ["a"])  # noqa
+    suite = load_suite(_suite(tmp_path, 'clips = ["clips"]\nrobots = ["r2d2"]\nmethods = ["fake"]\n'))
+    with pytest.raises(BadInput, match="unknown robot 'r2d2'"):
+        runner.expand_jobs(suite, resolve_clips(suite, []), tmp_path / "out", version="t")
+
+
+def test_progress_prints_a_line_per_run_with_eta():
+    stream = io.StringIO()
+    p = runner.Progress(3, stream=stream)
+    for i, status in enumerate(["ok", "failed", "infeasible"]):
+        p.update(
+            {
+                "clip": f"c{i}",
+                "robot": "g1",
+                "method": "alm",
+                "status": status,
+                "error": "boom",
+                "wall_time_s": 1.5,
+                "plan_max_torque_ratio": 1.25,
+            }
+        )
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("[1/3, eta ") and "c0 g1 alm: ok in 1.5 s (torque 1.25)" in lines[0]
+    assert "failed in 1.5 s: boom" in lines[1]
+    assert lines[2].startswith("[3/3] ")
+
+
+def test_schedule_runs_long_clips_first(tmp_path, fake_method):
+    jobs = _jobs(tmp_path, ["short", "long"])
+    Path(jobs[0].clip_path).write_text("x" * 10_000) if jobs[0].clip == "long" else Path(jobs[1].clip_path).write_text(
+        "x" * 10_000
+    )
+    assert runner.schedule(jobs)[0].clip == "long"

@@ -1,0 +1,76 @@
+"""Stand-in job functions and a stand-in method for the runner tests (no tests here).
+
+The job's behaviour follows its clip name: `ok*` returns metrics computed from the job, `crash*`
+kills its own process, `hang*` sleeps forever, `raise*` raises. `FAKE_SLEEP_S` makes each run
+take that long; `FAKE_LOG` names a file that gets one line per execution.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import signal
+import sys
+import time
+import types
+
+from bench.errors import BadInput
+
+
+def fake_execute(job) -> dict:
+    log = os.environ.get("FAKE_LOG")
+    if log:
+        with open(log, "a") as f:
+            f.write(f"{job.run_key} {job.clip} {job.robot} {job.label}\n")
+    time.sleep(float(os.environ.get("FAKE_SLEEP_S", "0")))
+    name = job.clip
+    if name.startswith("crash"):
+        os.kill(os.getpid(), signal.SIGSEGV)
+    if name.startswith("exit"):
+        os._exit(3)
+    if name.startswith("hang"):
+        time.sleep(10_000)
+    if name.startswith("raise"):
+        raise RuntimeError("solver exploded\n  at iteration 7")
+    if name.startswith("bad"):
+        raise BadInput("frame 12 has 3 values, expected 96", job.clip_path, 40)
+    with open(job.clip_path, "rb") as f:
+        digest = hashlib.sha256(f.read() + job.robot.encode() + job.label.encode()).digest()
+    x = digest[0] / 255.0
+    return {
+        "status": "infeasible" if digest[1] < 40 else "ok",
+        "solve_time_s": 0.01 + x,
+        "iterations": int(digest[2]),
+        "time_stretch": 1.0 + x,
+        "plan_max_torque_ratio": 0.5 + 2 * x,
+        "plan_max_velocity_ratio": 0.2 + x,
+        "fidelity_keypoint_rmse_m": 0.01 * digest[3] / 255,
+        "sim_fell": bool(digest[4] % 2),
+        "sim_min_zmp_margin_m": 0.05 - 0.1 * x,
+        "sim_joint_rmse_rad": 0.1 * x,
+        "sim_wall_time_s": 0.001,
+    }
+
+
+@dataclasses.dataclass
+class FakeConfig:
+    gain: float = 1.0
+    steps: int = 3
+
+
+class _FakeMethod:
+    name = "fake"
+    description = "stand-in method for runner tests"
+    tags = ()
+    Config = FakeConfig
+
+    def retarget(self, problem, config):  # never called: the fake job function stands in
+        raise NotImplementedError
+
+
+def register_fake_method() -> None:
+    """Make `methods.get("fake")` find the stand-in method."""
+    module = types.ModuleType("methods.fake")
+    module.METHOD = _FakeMethod()
+    sys.modules["methods.fake"] = module
