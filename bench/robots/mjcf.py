@@ -72,6 +72,7 @@ class MjLayout(NamedTuple):
     foot_body_ids: frozenset[int]  # sole bodies and everything welded below them ('fell' = others touch)
     robot_geom_ids: frozenset[int]  # geoms that can collide (robot side)
     adjacent_body_pairs: frozenset[tuple[int, int]]  # excluded from contact, (low id, high id)
+    adjacent_body_names: frozenset[tuple[str, str]]  # the same pairs by body name (sorted names)
     standing_qpos: np.ndarray  # [nq] Robot.standing_q in MuJoCo order (quaternion wxyz)
     standing_ctrl: np.ndarray  # [nu] hold the standing posture: pos = q, vel = 0, ff = 0
     dropped_meshes: tuple[str, ...]  # mesh files that could not be read (their geoms are gone)
@@ -88,8 +89,8 @@ class MjLayout(NamedTuple):
         return np.array([table[n] for n in names], dtype=int)
 
 
-def build(robot: Robot) -> tuple[mujoco.MjModel, MjLayout]:
-    """Compile the robot's MuJoCo model and its layout (see the module docstring)."""
+def build(robot: Robot) -> tuple[mujoco.MjSpec, mujoco.MjModel, MjLayout]:
+    """The robot's MuJoCo spec, its compiled model and its layout (see the module docstring)."""
     xml, dropped = urdf_for_mujoco(robot)
     spec = _spec(robot, xml, exclude=())
     model = _compile(spec, robot)
@@ -98,7 +99,7 @@ def build(robot: Robot) -> tuple[mujoco.MjModel, MjLayout]:
         if touching:
             spec = _spec(robot, xml, exclude=touching)
             model = _compile(spec, robot)
-    return model, _layout(robot, model, dropped)
+    return spec, model, _layout(robot, model, dropped)
 
 
 def _compile(spec: mujoco.MjSpec, robot: Robot) -> mujoco.MjModel:
@@ -473,6 +474,7 @@ def _layout(robot: Robot, model: mujoco.MjModel, dropped: tuple[str, ...]) -> Mj
         foot_body_ids=frozenset(foot_ids),
         robot_geom_ids=robot_geoms,
         adjacent_body_pairs=frozenset(adjacent),
+        adjacent_body_names=frozenset(tuple(sorted((model.body(a).name, model.body(b).name))) for a, b in adjacent),
         standing_qpos=qpos,
         standing_ctrl=ctrl,
         dropped_meshes=dropped,

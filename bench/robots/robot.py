@@ -220,19 +220,27 @@ class Robot:
 
     # --- MuJoCo -------------------------------------------------------------------------
     @functools.cached_property
-    def _mj_compiled(self) -> tuple[mujoco.MjModel, MjLayout]:
+    def _mj_compiled(self) -> tuple[mujoco.MjSpec, mujoco.MjModel, MjLayout]:
         from bench.robots import mjcf
 
         return mjcf.build(self)
 
     def mj_model(self) -> mujoco.MjModel:
         """A fresh copy of the compiled MuJoCo model (free joint, floor, 1 kHz, implicitfast)."""
-        return copy.deepcopy(self._mj_compiled[0])
+        return copy.deepcopy(self._mj_compiled[1])
+
+    def mj_spec(self) -> mujoco.MjSpec:
+        """A fresh copy of the MjSpec `mj_model()` is compiled from (add sensors, then compile).
+
+        Adding elements (sensors, sites) keeps every id in `mj` valid; deleting or adding bodies,
+        joints or actuators does not.
+        """
+        return self._mj_compiled[0].copy()
 
     @property
     def mj(self) -> MjLayout:
         """Addresses and ids in `mj_model()` (see bench.robots.mjcf.MjLayout)."""
-        return self._mj_compiled[1]
+        return self._mj_compiled[2]
 
     @property
     def mj_joint_names(self) -> tuple[str, ...]:

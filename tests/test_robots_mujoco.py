@@ -1,0 +1,173 @@
+"""The MuJoCo robots: compiled from the URDF, actuators, agreement with Pinocchio, standing.
+
+Parametrised over every TOML in robots/, so a new robot file is tested with no new test code.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bench.robots import load_robot, robot_names
+from bench.robots.agreement import check, random_state, to_mujoco_state
+from bench.robots.standing import signed_distance
+
+NAMES = robot_names()
+CONTRACT_KEYS = {
+    "robot",
+    "pinocchio",
+    "mujoco",
+    "max_body_mass_diff_kg",
+    "max_inertia_diff",
+    "inverse_dynamics_max_diff_nm",
+    "upper_body_joints",
+    "stands_10s",
+    "standing_zmp_margin_m",
+}
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def checked(request: pytest.FixtureRequest) -> tuple[str, dict]:
+    """`robots check NAME --json` through the CLI, once per robot."""
+    from bench.cli import main
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["robots", "check", request.param, "--json"]) == 0
+    out = buf.getvalue()
+    assert out.count("\n") == 1
+    return request.param, json.loads(out)
+
+
+def test_check_meets_the_issue(checked: tuple[str, dict]) -> None:
+    name, rec = checked
+    assert set(rec) == CONTRACT_KEYS
+    robot = load_robot(name)
+    assert rec["robot"] == name
+    assert rec["upper_body_joints"] == list(robot.upper_joint_names)
+    assert rec["pinocchio"]["nq"] == rec["mujoco"]["nq"] and rec["pinocchio"]["nv"] == rec["mujoco"]["nv"]
+    assert rec["pinocchio"]["mass_kg"] == pytest.approx(rec["mujoco"]["mass_kg"], abs=1e-9)
+    assert rec["max_body_mass_diff_kg"] < 1e-9
+    assert rec["max_inertia_diff"] < 1e-9
+    assert rec["inverse_dynamics_max_diff_nm"] < 1e-6
+    assert rec["stands_10s"] is True
+    assert rec["standing_zmp_margin_m"] > 0.03
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_compiled_model(name: str) -> None:
+    robot = load_robot(name)
+    m = robot.mj_model()
+    assert m is not robot.mj_model()  # fresh each call
+    assert m.opt.timestep == 0.001 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert m.nq == robot.full_model.nq and m.nv == robot.full_model.nv
+    assert m.nu == 3 * len(robot.joint_names) and m.neq == 0
+    assert m.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and m.body(m.jnt_bodyid[0]).name == robot.pelvis
+    assert set(robot.mj_joint_names) == set(robot.joint_names)
+    np.testing.assert_array_equal(robot.mj.standing_qpos[3:7], [1, 0, 0, 0])  # wxyz, upright
+    assert robot.mj.pelvis_body_id not in robot.mj.foot_body_ids
+    assert {m.body(s.body).id for s in robot.soles} <= robot.mj.foot_body_ids
+    assert robot.mj.dropped_meshes == ()
+    assert m.nmesh > 0 and np.any(m.geom_group == 1)  # visual meshes kept
+    names = [m.mesh(i).name for i in range(m.nmesh)]
+    assert len(set(names)) == len(names)
+    if not robot.joint_damping_in_replay:
+        assert np.all(m.dof_damping == 0) and np.all(m.dof_frictionloss == 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_actuator_force_ranges_are_effort_limits(name: str) -> None:
+    robot = load_robot(name)
+    m = robot.mj_model()
+    for j, e in robot.effort.items():
+        jid = robot.mj.joint_id[j]
+        np.testing.assert_array_equal(m.jnt_actfrcrange[jid], [-e, e])
+        assert m.jnt_actfrclimited[jid]
+        for kind in ("pos", "vel", "ff"):
+            a = m.actuator(f"{j}_{kind}")
+            np.testing.assert_array_equal(a.forcerange, [-e, e])
+            assert a.trnid[0] == jid
+        assert m.actuator(f"{j}_pos").gainprm[0] == pytest.approx(robot.kp[j])
+        assert m.actuator(f"{j}_vel").gainprm[0] == pytest.approx(robot.kd[j])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_sum_of_the_three_actuators_saturates_at_the_effort(name: str) -> None:
+    robot = load_robot(name)
+    m = robot.mj_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.mj.standing_qpos
+    j = robot.upper_joint_names[0]
+    e = robot.effort[j]
+    q = d.qpos[robot.mj.qpos_adr[j]]
+    # each actuator alone stays within the effort; their sum would be ~2 efforts and is clamped
+    d.ctrl[robot.mj.act_pos[j]] = q + 0.8 * e / robot.kp[j]
+    d.ctrl[robot.mj.act_ff[j]] = 0.9 * e
+    mujoco.mj_forward(m, d)
+    assert d.actuator_force[robot.mj.act_pos[j]] == pytest.approx(0.8 * e)
+    assert d.qfrc_actuator[robot.mj.dof_adr[j]] == pytest.approx(e)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_velocity_conventions_match_pinocchio(name: str) -> None:
+    """Independent of mj_inverse: the pelvis and hand velocities agree after conversion."""
+    robot = load_robot(name)
+    m, full = robot.mj_model(), robot.full_model
+    d, pd = mujoco.MjData(m), full.createData()
+    q, v, _ = random_state(robot, np.random.default_rng(3))
+    d.qpos[:], d.qvel[:], _ = to_mujoco_state(robot, m, q, v)
+    mujoco.mj_forward(m, d)
+    pin.forwardKinematics(full, pd, q, v)
+    pin.updateFramePlacements(full, pd)
+    for frame in (robot.pelvis, robot.keypoint_frames["right_hand"]):
+        fid = full.getFrameId(frame)
+        body = m.body(frame).id
+        np.testing.assert_allclose(d.xpos[body], pd.oMf[fid].translation, atol=1e-10)
+        res = np.zeros(6)  # [angular, linear] in the body frame
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, res, 1)
+        vel = pin.getFrameVelocity(full, pd, fid, pin.LOCAL)
+        np.testing.assert_allclose(res[3:], vel.linear, atol=1e-9)
+        np.testing.assert_allclose(res[:3], vel.angular, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_no_self_contact_and_flat_feet_at_standing(name: str) -> None:
+    robot = load_robot(name)
+    m = robot.mj_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.mj.standing_qpos
+    mujoco.mj_forward(m, d)
+    floor = robot.mj.floor_geom_id
+    assert d.ncon > 0
+    for c in d.contact[: d.ncon]:
+        assert floor in (c.geom1, c.geom2)  # only the floor...
+        other = c.geom2 if c.geom1 == floor else c.geom1
+        assert m.geom_bodyid[other] in robot.mj.foot_body_ids  # ...and only the feet
+    corners = np.array([d.site_xpos[s] for ids in robot.mj.sole_corner_sites.values() for s in ids])
+    np.testing.assert_allclose(corners, robot.sole_points_world(robot.standing_q), atol=1e-12)
+
+
+def test_signed_distance_known_answers() -> None:
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], dtype=float)
+    assert signed_distance(np.array([0.5, 0.5]), square) == pytest.approx(0.5)
+    assert signed_distance(np.array([0.9, 0.5]), square) == pytest.approx(0.1)
+    assert signed_distance(np.array([1.5, 0.5]), square) == pytest.approx(-0.5)
+    assert signed_distance(np.array([2.0, 2.0]), square) == pytest.approx(-np.sqrt(2))  # a corner, not an edge line
+
+
+def test_check_detects_a_model_mismatch() -> None:
+    """The agreement figures are not 0 by construction: a changed MuJoCo body mass shows."""
+    from bench.robots.agreement import body_agreement, inverse_dynamics_diff
+
+    robot = load_robot(NAMES[0])
+    m = robot.mj_model()
+    m.body_mass[m.body(robot.pelvis).id] += 0.5
+    assert body_agreement(robot, m).max_mass_diff_kg == pytest.approx(0.5)
+    assert inverse_dynamics_diff(robot, m, n_states=2) > 1.0
+    assert check is not None
