@@ -96,9 +96,10 @@ def test_check_gmr_file_json(stem: str, plancheck, capsys: pytest.CaptureFixture
 
 def test_check_round_trip_formats_give_the_same_plan(tmp_path: Path, plancheck) -> None:
     """The same known motion in CSV, mjlab npz, GMR pickle and our npz: the same plan figures."""
+    from test_importers import write_all
+
     from bench.commands.check import check_file
     from bench.robots import load_robot
-    from tests.test_importers import write_all
 
     files = write_all(tmp_path, load_robot("g1"))
     plans = {fmt: check_file(p, "g1", fps=50.0 if fmt == "csv" else None)["plan"] for fmt, p in files.items()}

@@ -272,5 +272,11 @@ def test_match_external(tmp_path: Path) -> None:
     assert match_external(tmp_path, "walk") is None  # walk.bvh is a clip, not a motion file
     assert match_external(tmp_path, "cmu_02_05") is None
     (tmp_path / "cmu_02_05_punch_strike.csv").write_text("x")
+    (tmp_path / "g1").mkdir()
+    (tmp_path / "g1" / "walk.npz").write_text("x")
+    assert match_external(tmp_path, "walk.bvh", robot="g1") == tmp_path / "g1" / "walk.npz"
+    assert match_external(tmp_path, "walk.bvh", robot="talos") is None
+    assert match_external(tmp_path, "02_05.amc", robot="g1") == tmp_path / "02_05.amc.npz"  # falls back
+    (tmp_path / "cmu_02_05_punch_strike.csv").write_text("x")
     with pytest.raises(BadInput, match="several motion files"):
         match_external(tmp_path, "cmu_02_05_punch_strike")

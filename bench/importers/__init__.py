@@ -226,12 +226,17 @@ def _select_spline(motion: Motion, robot: Any, mapping: Mapping) -> Motion:
     )
 
 
-def match_external(folder: str | Path, clip_id: str | Path) -> Path | None:
+def match_external(folder: str | Path, clip_id: str | Path, robot: str | None = None) -> Path | None:
     """The motion file in `folder` for clip `clip_id` (a clip file name, path or stem): a file whose
     name is the clip's stem, or the clip's file name, plus one motion extension (.npz, .pkl,
     .pickle, .csv), e.g. `cmu_02_05_punch_strike.pkl` or `cmu_02_05_punch_strike.bvh.pkl`; case is
-    ignored when nothing matches exactly. None when there is none; BadInput when several fit."""
+    ignored when nothing matches exactly. With `robot`, `folder/<robot>/` is searched first (one
+    folder of outputs per robot). None when there is none; BadInput when several fit."""
     folder = Path(folder)
+    if robot and (folder / robot).is_dir():
+        found = match_external(folder / robot, clip_id)
+        if found is not None:
+            return found
     name = Path(str(clip_id)).name
     stem = name
     for suffix in CLIP_SUFFIXES:
