@@ -68,6 +68,8 @@ def _text(obj: dict[str, Any]) -> str:
 
 
 def _num(value: Any) -> str:
+    if value is None or value == "":
+        return "-"
     if isinstance(value, (float, np.floating)):
         return f"{float(value):.4g}"
     return str(value)

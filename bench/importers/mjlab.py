@@ -1,8 +1,10 @@
 """mjlab / BeyondMimic motion npz (their csv_to_npz.py): `fps` ([1] or scalar), `joint_pos` and
 `joint_vel` [T, D], `body_pos_w` [T, B, 3], `body_quat_w` [T, B, 4] (wxyz), `body_lin_vel_w`,
 `body_ang_vel_w`. Body 0 is the root (pelvis). Joints are in the robot's documented order unless
-the file names them (`joint_names` or `dof_names`). `joint_vel` is not used: velocities come from
-the interpolation, like every other format's.
+the file names them (`joint_names` or `dof_names`): mjlab takes them from the MuJoCo model, whose
+order is the URDF's. (Isaac Lab, which BeyondMimic's original scripts use, orders an articulation's
+joints breadth-first: such a file must carry its joint names, or it would be read in the wrong
+order.) `joint_vel` is not used: velocities come from the interpolation, like every other format's.
 """
 
 from __future__ import annotations
