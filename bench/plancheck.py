@@ -1,0 +1,96 @@
+"""The plan check: does a motion respect the robot's limits, and how close is it to the reference?
+
+Independent of every solver: the motion is re-sampled at 1 kHz, torques come from pinocchio's
+RNEA on the fixed-base upper-body model (tau = M(q) qdd + C(q, qd) qd + g(q), the pelvis held
+still and upright), and each figure is max over joints and samples of |value| / limit.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from bench.ik import Keypoints
+from bench.motion import Motion
+from bench.problem import Limits, Problem
+
+
+class PlanCheck(NamedTuple):
+    max_torque_ratio: float  # max |tau| / tau_max
+    max_velocity_ratio: float  # max |qd| / qd_max
+    max_position_violation_rad: float  # max distance outside [q_min, q_max], 0 if inside
+    worst_torque_joint: str
+    worst_torque_time_s: float
+    worst_velocity_joint: str
+    worst_velocity_time_s: float
+    worst_position_joint: str
+    worst_position_time_s: float
+    samples: int
+    rate_hz: float
+
+    def limits_dict(self) -> dict[str, float]:
+        """The three CONTRACT `plan` fields."""
+        return {
+            "max_torque_ratio": self.max_torque_ratio,
+            "max_velocity_ratio": self.max_velocity_ratio,
+            "max_position_violation_rad": self.max_position_violation_rad,
+        }
+
+
+class Fidelity(NamedTuple):
+    joint_rmse_rad: float  # RMS over frames and joints of q(t_n) - q_c[n]
+    keypoint_rmse_m: float  # RMS over frames and keypoints of |P(q(t_n)) - P_c[n]|
+
+
+def torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """RNEA inverse dynamics for every row: tau [T, nv]."""
+    data = model.createData()
+    q, qd, qdd = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd))
+    tau = np.empty((len(q), model.nv))
+    rnea = pin.rnea
+    for i in range(len(q)):
+        tau[i] = rnea(model, data, q[i], qd[i], qdd[i])
+    return tau
+
+
+def sample_times(motion: Motion, rate_hz: float = 1000.0) -> np.ndarray:
+    n = max(2, int(np.ceil(motion.duration_s * rate_hz)) + 1)
+    return np.linspace(motion.t_start, motion.t_end, n)
+
+
+def check_plan(model: pin.Model, limits: Limits, motion: Motion, rate_hz: float = 1000.0) -> PlanCheck:
+    """Sample `motion` at `rate_hz` and compare position, velocity and RNEA torque with `limits`."""
+    names = tuple(model.names[1:])
+    if tuple(motion.joint_names) != names:
+        raise ValueError(f"motion joints {motion.joint_names} are not the model's {names}")
+    t = sample_times(motion, rate_hz)
+    s = motion.sample(t)
+    tau = torques(model, s.q, s.qd, s.qdd)
+    over = np.maximum(s.q - limits.q_max, limits.q_min - s.q).clip(min=0.0)
+    vel = np.abs(s.qd) / limits.qd_max
+    trq = np.abs(tau) / limits.tau_max
+
+    def worst(a: np.ndarray) -> tuple[float, str, float]:
+        i, j = np.unravel_index(int(np.argmax(a)), a.shape)
+        return float(a[i, j]), names[j], float(t[i])
+
+    tr, tj, tt = worst(trq)
+    vr, vj, vt = worst(vel)
+    pv, pj, pt = worst(over)
+    if pv == 0.0:
+        pj, pt = "", float("nan")
+    return PlanCheck(tr, vr, pv, tj, tt, vj, vt, pj, pt, len(t), float(rate_hz))
+
+
+def fidelity(problem: Problem, motion: Motion) -> Fidelity:
+    """q(frame_times[n]) vs q_c[n] and P(q(frame_times[n])) vs P_c[n]: the time-normalised axis."""
+    ft = np.asarray(motion.frame_times, float)
+    if len(ft) != problem.n_frames:
+        raise ValueError(f"motion has {len(ft)} frame times, the problem {problem.n_frames} frames")
+    q = motion.sample(ft).q
+    joint = float(np.sqrt(np.mean((q - problem.q_ref) ** 2)))
+    P = Keypoints(problem.model, problem.keypoint_frames).trajectory(q)
+    err = np.linalg.norm(P - problem.keypoints_ref, axis=-1)
+    return Fidelity(joint, float(np.sqrt(np.mean(err**2))))

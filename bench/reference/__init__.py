@@ -1,0 +1,146 @@
+"""The reference every method imitates: q_c and P_c of the seed paper's eqs. (1)-(2), as a Problem.
+
+- q_c (bench/reference/joints.py): robot joint angles whose links turn, relative to their
+  parents, as the human's bones do, after aligning the human's canonical T-pose with the robot's
+  `[retarget].tpose` (bone frames: bench/reference/anatomy.py). Not clipped to the limits.
+- P_c (here): head and hands in the pelvis frame, scaled per limb: keypoint = robot anchor(q_c) +
+  (human tip - human anchor) * robot limb length / human limb length, the human vector taken in
+  the human's pelvis frame (e.g. hand = robot shoulder + (human wrist - human shoulder) x arm
+  ratio). Lengths: the robot's at its T-pose, the human's median over the clip.
+- Smoothing: q_c and P_c are low-passed (zero-phase 4th-order Butterworth, `smooth_hz`, 10 Hz by
+  default; None keeps the raw frames). Mocap carries single-frame glitches (marker swaps) whose
+  second differences at 120 fps are hundreds of rad/s^2; human motion has little content above
+  10 Hz, so the filter removes glitches, not motion, and the plan check then measures the motion.
+- q_start / q_end: the eq. (1) optimum within the position limits at the first / last frame
+  (what the kinematic baseline plays there), so that a method starting and ending at rest
+  begins and ends on the reference's own posture instead of jumping from an unrelated one.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from bench.clips.human import HumanMotion
+from bench.ik import FrameSolver, Keypoints
+from bench.problem import KEYPOINTS, Problem
+from bench.reference.anatomy import anatomical_frames
+from bench.reference.joints import JointSolution, chain_tasks, effective_parent, solve_joints
+from bench.reference.spec import RetargetSpec, parse_retarget
+
+if TYPE_CHECKING:
+    from bench.robots import Robot
+
+DEFAULT_SMOOTH_HZ = 10.0
+DEFAULT_SIGMA = 10.0  # rad^2 per m^2: 1 cm of keypoint error weighs as 0.032 rad of joint error
+
+__all__ = [
+    "DEFAULT_SIGMA",
+    "build_problem",
+    "retarget_spec",
+    "tpose_q",
+    "reference_joints",
+    "reference_keypoints",
+    "anatomical_frames",
+]
+
+
+def retarget_spec(robot: Robot) -> RetargetSpec:
+    return parse_retarget(robot.spec.retarget, robot.name, tuple(robot.upper_joint_names), dict(robot.keypoint_frames))
+
+
+def tpose_q(robot: Robot, spec: RetargetSpec) -> np.ndarray:
+    q = np.zeros(len(robot.upper_joint_names))
+    for joint, value in spec.tpose.items():
+        q[robot.upper_joint_names.index(joint)] = value
+    return q
+
+
+def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None) -> JointSolution:
+    """q_c [T, J] for a clip on a robot (robot.upper_model order)."""
+    spec = spec or retarget_spec(robot)
+    q_t = tpose_q(robot, spec)
+    bound = spec.bone_frames
+    frames = anatomical_frames(human, tuple(bound))
+    rel = {}
+    for bone in bound:
+        parent = effective_parent(bone, set(bound))
+        parent_frames = frames["pelvis"] if parent is None else frames[parent]
+        rel[bone] = np.einsum("tji,tjk->tik", parent_frames, frames[bone])
+    tasks = chain_tasks(robot.upper_model, spec, q_t)
+    q_init = q_t.copy()
+    rest = np.asarray(robot.upper_rest_q, float)
+    in_chain = np.zeros(len(q_t), bool)
+    for task in tasks:
+        in_chain[task.idx] = True
+    q_init[~in_chain] = rest[~in_chain]  # joints no human bone drives stay at rest
+    return solve_joints(robot.upper_model, tasks, rel, q_t, q_init=q_init)
+
+
+def reference_keypoints(
+    human: HumanMotion, robot: Robot, q_ref: np.ndarray, spec: RetargetSpec | None = None
+) -> np.ndarray:
+    """P_c [T, 3, 3] (KEYPOINTS order) in the robot's pelvis frame."""
+    spec = spec or retarget_spec(robot)
+    model = robot.upper_model
+    F_pelvis = anatomical_frames(human, ("pelvis",))["pelvis"]
+    tpose = Keypoints(model, [f for s in spec.scale for f in s.robot]).positions(tpose_q(robot, spec))
+    anchors = Keypoints(model, [s.robot[0] for s in spec.scale]).trajectory(q_ref)  # [T, K, 3]
+    out = np.empty((len(q_ref), len(KEYPOINTS), 3))
+    k0 = 0
+    for k, s in enumerate(spec.scale):
+        pts = tpose[k0 : k0 + len(s.robot)]
+        k0 += len(s.robot)
+        robot_len = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        hp = np.stack([human.position(j) for j in s.human], axis=1)  # [T, n, 3]
+        human_len = float(np.median(np.sum(np.linalg.norm(np.diff(hp, axis=1), axis=2), axis=1)))
+        ratio = robot_len / human_len if human_len > 1e-6 else 0.0
+        v = np.einsum("tji,tj->ti", F_pelvis, hp[:, -1] - hp[:, 0])  # in the human pelvis frame
+        out[:, k] = anchors[:, k] + ratio * v
+    return out
+
+
+def lowpass(values: np.ndarray, fps: float, cutoff_hz: float | None) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (unchanged if the cutoff is None, at or above
+    0.45 fps, or the clip is too short to pad)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    if cutoff_hz is None or cutoff_hz >= 0.45 * fps or len(values) < 16:
+        return values
+    sos = butter(4, cutoff_hz, fs=fps, output="sos")
+    return sosfiltfilt(sos, values, axis=0, padlen=min(len(values) - 1, 3 * int(fps / cutoff_hz)))
+
+
+def build_problem(
+    human: HumanMotion,
+    robot: Robot,
+    sigma: float = DEFAULT_SIGMA,
+    smooth_hz: float | None = DEFAULT_SMOOTH_HZ,
+) -> Problem:
+    """The Problem for one clip on one robot (see the module docstring)."""
+    spec = retarget_spec(robot)
+    q_raw = reference_joints(human, robot, spec).q
+    P_raw = reference_keypoints(human, robot, q_raw, spec)
+    fps = float((human.frames - 1) / human.duration_s) if human.frames > 1 else 1.0
+    q_ref = lowpass(q_raw, fps, smooth_hz)
+    P_ref = lowpass(P_raw, fps, smooth_hz)
+    limits = robot.limits
+    frames = tuple(robot.keypoint_frames[k] for k in KEYPOINTS)
+    solver = FrameSolver(robot.upper_model, frames, limits.q_min, limits.q_max, sigma)
+    q_start = solver.solve(q_ref[0], P_ref[0], q_ref[0], max_iterations=50).q
+    q_end = solver.solve(q_ref[-1], P_ref[-1], q_ref[-1], max_iterations=50).q
+    return Problem(
+        robot=robot.name,
+        clip=human.name,
+        model=robot.upper_model,
+        joint_names=tuple(robot.upper_joint_names),
+        limits=limits,
+        times=np.asarray(human.times, float) - float(human.times[0]),
+        q_ref=q_ref,
+        keypoint_frames=frames,
+        keypoints_ref=P_ref,
+        sigma=float(sigma),
+        q_start=q_start,
+        q_end=q_end,
+    )

@@ -1,0 +1,140 @@
+"""q_c: robot joint angles whose links turn, relative to their parents, as the human's bones do.
+
+For a human bone b bound to robot frame L_b, with anatomical rotation Rel_b(t) relative to its
+nearest bound ancestor (anatomy.py; identity in the T-pose), the robot frame's target is
+
+    R_b*(q, t) = Phi_p(q) Rel_b(t) L_b(q_T),   Phi_p(q) = L_p(q) L_p(q_T)^T
+
+where q_T is the robot's T-pose and L_p the ancestor's frame (the pelvis: Phi = I). Each chain's
+joints minimise sum_b w_b |log3(R_b*^T L_b(q))|^2 by damped Gauss-Newton (Levenberg-Marquardt)
+on pinocchio's frame Jacobians, chains in order (the parent chain is solved first, so a child's
+target uses the robot's own parent pose). Warm started from the previous frame, damped, with a
+faint pull towards the T-pose so that redundant directions at singular postures (a straight or
+hanging arm) do not drift. Joint limits are NOT applied: q_c is the human's target.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from bench.reference.spec import RetargetSpec
+
+
+class BoneTask(NamedTuple):
+    bone: str
+    frame: int
+    parent_frame: int  # -1: the pelvis (model root)
+    L_rest: np.ndarray  # frame rotation at the T-pose
+    Lp_rest_T: np.ndarray  # parent frame rotation at the T-pose, transposed
+    weight: float
+
+
+class ChainTask(NamedTuple):
+    name: str
+    idx: np.ndarray  # joint indices in q (model.nq order, 1-DoF joints)
+    bones: tuple[BoneTask, ...]
+
+
+class JointSolution(NamedTuple):
+    q: np.ndarray  # [T, J]
+    residual_rad: np.ndarray  # [T] RMS orientation error over the bones
+    iterations: int
+
+
+def effective_parent(bone: str, bound: set[str]) -> str | None:
+    """Nearest anatomical ancestor of `bone` bound to a robot frame (None: the pelvis)."""
+    from bench.reference.anatomy import BONE_BY_NAME
+
+    parent = BONE_BY_NAME[bone].parent
+    while parent is not None and parent not in bound:
+        parent = BONE_BY_NAME[parent].parent
+    return parent
+
+
+def chain_tasks(model: pin.Model, spec: RetargetSpec, q_tpose: np.ndarray) -> tuple[ChainTask, ...]:
+    from bench.ik import frame_ids
+
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q_tpose)
+    bound = spec.bone_frames
+    tasks = []
+    for chain in spec.chains:
+        idx = np.array([model.joints[model.getJointId(j)].idx_q for j in chain.joints])
+        bones = []
+        for bone, frame, weight in chain.bones:
+            (fid,) = frame_ids(model, [frame])
+            parent = effective_parent(bone, set(bound))
+            pid = -1 if parent is None else frame_ids(model, [bound[parent]])[0]
+            Lp = np.eye(3) if pid < 0 else data.oMf[pid].rotation
+            bones.append(BoneTask(bone, fid, pid, data.oMf[fid].rotation.copy(), Lp.T.copy(), weight))
+        tasks.append(ChainTask(chain.name, idx, tuple(bones)))
+    return tuple(tasks)
+
+
+def solve_joints(
+    model: pin.Model,
+    tasks: tuple[ChainTask, ...],
+    rel: dict[str, np.ndarray],
+    q_tpose: np.ndarray,
+    q_init: np.ndarray | None = None,
+    damping: float = 1e-4,
+    prior: float = 1e-5,
+    max_iterations: int = 5,
+    first_iterations: int = 200,
+    tol: float = 1e-5,
+) -> JointSolution:
+    """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init."""
+    data = model.createData()
+    T = len(next(iter(rel.values())))
+    q = (q_tpose if q_init is None else q_init).astype(float).copy()
+    out = np.empty((T, model.nq))
+    residual = np.empty(T)
+    total = 0
+    for t in range(T):
+        sq = 0.0
+        for chain in tasks:
+            idx = chain.idx
+            n = len(idx)
+            limit = first_iterations if t == 0 else max_iterations
+            for _ in range(limit):
+                total += 1
+                pin.computeJointJacobians(model, data, q)
+                r, J = _residual(model, data, chain, rel, t)
+                H = J.T @ J + (damping + prior) * np.eye(n)
+                g = J.T @ r + prior * (q[idx] - q_tpose[idx])
+                dq = -np.linalg.solve(H, g)
+                step = np.max(np.abs(dq))
+                if step > 0.5:
+                    dq *= 0.5 / step
+                q[idx] += dq
+                if step < tol:
+                    break
+            pin.computeJointJacobians(model, data, q)
+            r, _ = _residual(model, data, chain, rel, t, jacobian=False)
+            sq += float(r @ r)
+        out[t] = q
+        residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
+    return JointSolution(out, residual, total)
+
+
+def _residual(model, data, chain: ChainTask, rel, t: int, jacobian: bool = True):
+    rs, Js = [], []
+    for b in chain.bones:
+        Rb = pin.updateFramePlacement(model, data, b.frame).rotation
+        if b.parent_frame < 0:
+            target = rel[b.bone][t] @ b.L_rest
+        else:
+            Rp = pin.updateFramePlacement(model, data, b.parent_frame).rotation
+            target = Rp @ b.Lp_rest_T @ rel[b.bone][t] @ b.L_rest
+        E = target.T @ Rb
+        e = pin.log3(E)
+        w = np.sqrt(b.weight)
+        rs.append(w * e)
+        if jacobian:
+            Jf = pin.getFrameJacobian(model, data, b.frame, pin.LOCAL)[3:, chain.idx]
+            Js.append(w * (pin.Jlog3(E) @ Jf))
+    r = np.concatenate(rs)
+    return (r, np.vstack(Js)) if jacobian else (r, None)
