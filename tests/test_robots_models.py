@@ -124,6 +124,13 @@ def test_posture_outside_limits_is_bad_input(tmp_path: Path) -> None:
         load_robot(path)
 
 
+def test_pickled_by_reference() -> None:
+    import pickle
+
+    robot = load_robot("g1")
+    assert pickle.loads(pickle.dumps(robot)) is robot
+
+
 def test_unknown_robot_is_bad_input() -> None:
     with pytest.raises(BadInput, match="unknown robot"):
         load_robot("nobody")
@@ -135,3 +142,7 @@ def test_limit_override_applies(tmp_path: Path) -> None:
     i = robot.upper_joint_names.index("left_elbow_joint")
     assert robot.limits.tau_max[i] == 12.5 and robot.limits.q_max[i] == 2.0
     assert robot.kp["left_elbow_joint"] == pytest.approx(125.0)  # gains follow the effort override
+    m = robot.upper_model  # the models carry the overrides too
+    jm = m.joints[m.getJointId("left_elbow_joint")]
+    assert m.effortLimit[jm.idx_v] == 12.5 and m.upperPositionLimit[jm.idx_q] == 2.0
+    assert robot.mj_model().actuator("left_elbow_joint_ff").forcerange[1] == 12.5

@@ -103,11 +103,22 @@ class Robot:
             if not self.full_model.existFrame(s.body):
                 raise BadInput(f"soles: no link {s.body!r} in the URDF", spec.path)
 
-        self.full_limits = self._limits(self.full_model, self.joint_names)
-        self.limits = self._limits(self.upper_model, self.upper_joint_names)
         for j in spec.limits:
             if j not in self.joint_names:
                 raise BadInput(f"limits.{j}: not an actuated joint", spec.path)
+        self.full_limits = self._limits(self.full_model, self.joint_names)
+        self.limits = self._limits(self.upper_model, self.upper_joint_names)
+        # the models carry the same limits as `limits` / `full_limits` (overrides included)
+        for model, names, lim in (
+            (self.full_model, self.joint_names, self.full_limits),
+            (self.upper_model, self.upper_joint_names, self.limits),
+        ):
+            for i, j in enumerate(names):
+                jm = model.joints[model.getJointId(j)]
+                model.lowerPositionLimit[jm.idx_q] = lim.q_min[i]
+                model.upperPositionLimit[jm.idx_q] = lim.q_max[i]
+                model.velocityLimit[jm.idx_v] = lim.qd_max[i]
+                model.effortLimit[jm.idx_v] = lim.tau_max[i]
         self.kp, self.kd = self._gains()
         self.joint_damping = self._per_joint(self.full_model.damping)
         self.joint_friction = self._per_joint(self.full_model.friction)
@@ -246,6 +257,10 @@ class Robot:
     def mj_joint_names(self) -> tuple[str, ...]:
         """Actuated joints in MuJoCo qpos order (after the free joint)."""
         return self.mj.joint_names
+
+    def __reduce__(self) -> tuple:
+        # pickled by reference (worker processes rebuild it from the TOML, and cache it)
+        return (load_robot, (self.spec.path,))
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, {len(self.joint_names)} joints, {len(self.upper_joint_names)} upper body)"
