@@ -12,6 +12,7 @@ overwritten; the tables show, per clip x robot x method, the row of the latest s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -29,6 +30,11 @@ RETARGET_COLUMNS = ["solve_time_s", "iterations", "clip_duration_s", "motion_dur
 TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at", "worker")
 
 
+def is_timing(column: str) -> bool:
+    """Columns that measure the machine, not the motion (left out of determinism checks)."""
+    return column in TIMING_COLUMNS or column.endswith(("wall_time_s", "_time_s_wall", "real_time_factor"))
+
+
 def write_atomic(path: Path, data: bytes) -> Path:
     """Write `data` to `path` so that readers see the old file or the new one, never a part."""
     path = Path(path)
@@ -41,10 +47,8 @@ def write_atomic(path: Path, data: bytes) -> Path:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise
     return path
 
@@ -65,10 +69,8 @@ def read_rows(out_dir: Path) -> list[dict[str, Any]]:
     rows = []
     for path in folder.iterdir():
         if path.name.endswith(".tmp"):
-            try:
+            with contextlib.suppress(OSError):
                 path.unlink()
-            except OSError:
-                pass
             continue
         if path.suffix != ".json":
             continue

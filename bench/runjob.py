@@ -179,9 +179,12 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
         tmp.parent.mkdir(parents=True, exist_ok=True)
     result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
     for key, value in dict(result.metrics).items():
+        if isinstance(value, str) or key == "robot":  # descriptions, not metrics
+            continue
         row[f"sim_{key}"] = _cell(value)
-    if want_rrd and tmp.exists():
-        os.replace(tmp, out / rrd_rel)
+    written = Path(result.rrd_path) if getattr(result, "rrd_path", None) else tmp
+    if want_rrd and written.exists():
+        os.replace(written, out / rrd_rel)
         row["rrd_path"] = rrd_rel.as_posix()
     series = _series(result)
     if want_series and series is not None:

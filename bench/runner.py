@@ -17,6 +17,7 @@ The job function (`execute`, default `bench.runjob.execute`) returns a flat dict
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -84,7 +85,11 @@ def file_sha256(path: str | Path) -> str:
 
 def code_version() -> str:
     """Package version + a hash of the source that decides results (bench/ and methods/ code,
-    bench's data files), so any edit gives new run keys; the git commit goes into meta.json."""
+    bench's data files), so any edit gives new run keys; the git commit goes into meta.json.
+    `$MIMICBENCH_CODE_VERSION` replaces it (to keep results across edits known not to matter)."""
+    pinned = os.environ.get("MIMICBENCH_CODE_VERSION")
+    if pinned:
+        return pinned
     from importlib.metadata import PackageNotFoundError, version
 
     from bench.paths import REPO_ROOT
@@ -238,10 +243,7 @@ def _match_external(folder: Path, cid: str, robot: str) -> Path | None:
     except ImportError:
         match_external = None
     if match_external is not None:
-        try:
-            found = match_external(Path(folder), cid, robot=robot)
-        except TypeError:  # a matcher that does not take the robot
-            found = match_external(Path(folder), cid)
+        found = match_external(Path(folder), cid, robot=robot)
         return Path(found) if found else None
     hits = sorted(p for p in Path(folder).iterdir() if p.is_file() and (p.stem == cid or cid.startswith(p.stem)))
     return hits[0] if hits else None
@@ -468,10 +470,8 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
     finally:
         for w in pool:
             if w.job is None and w.process.is_alive():
-                try:
+                with contextlib.suppress(OSError):
                     w.conn.send(None)
-                except OSError:
-                    pass
         deadline = time.monotonic() + 5
         for w in pool:
             if w.job is None:
@@ -490,17 +490,13 @@ def _run_ray(jobs: list[Job], on_row, execute: Execute, n_workers: int, address:
         raise BadInput('the ray backend needs Ray: pip install "mimicbench[ray]"') from None
     started_here = not ray.is_initialized()
     if started_here:
-        env = {"env_vars": {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}
+        threads = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         if address:
-            ray.init(address=address, runtime_env=env, log_to_driver=False)
-        else:
-            ray.init(
-                num_cpus=n_workers,
-                include_dashboard=False,
-                log_to_driver=False,
-                runtime_env=env,
-                configure_logging=False,
-            )
+            ray.init(address=address, runtime_env={"env_vars": threads}, log_to_driver=False)
+        else:  # a local Ray for this run: its workers inherit our environment
+            for var, value in threads.items():
+                os.environ.setdefault(var, value)
+            ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         slots = max(1, int(ray.cluster_resources().get("CPU", n_workers)))
