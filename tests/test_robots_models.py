@@ -146,3 +146,25 @@ def test_limit_override_applies(tmp_path: Path) -> None:
     jm = m.joints[m.getJointId("left_elbow_joint")]
     assert m.effortLimit[jm.idx_v] == 12.5 and m.upperPositionLimit[jm.idx_q] == 2.0
     assert robot.mj_model().actuator("left_elbow_joint_ff").forcerange[1] == 12.5
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_retarget_table_is_last_and_raw(name: str) -> None:
+    robot = load_robot(name)
+    text = robot.spec.path.read_text()
+    marker = "# --- retargeting: owned by bench/reference.py (see robots/README.md) ---"
+    assert text.count(marker) == 1
+    before, after = text.split(marker)
+    assert "[retarget]" not in before and after.lstrip().startswith("[retarget]")
+    assert isinstance(robot.spec.retarget, dict)
+
+
+def test_robots_list_json(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from bench.cli import main
+
+    assert main(["robots", "list", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["robots"]
+    assert [r["name"] for r in rows] == NAMES
+    assert all(r["upper_body_joints"] == list(load_robot(r["name"]).upper_joint_names) for r in rows)

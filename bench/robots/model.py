@@ -79,7 +79,7 @@ def reduce(model: pin.Model, keep: set[str], q_ref: np.ndarray) -> pin.Model:
         jid for jid in range(1, model.njoints) if model.names[jid] not in keep and model.names[jid] != ROOT_JOINT
     ]
     if not lock_ids:
-        return model.copy() if hasattr(model, "copy") else pin.Model(model)
+        return pin.Model(model)
     return pin.buildReducedModel(model, lock_ids, q_ref)
 
 

@@ -35,8 +35,8 @@ class ModelSource:
 
 @dataclass(frozen=True)
 class Sole:
-    """A foot's sole: the polygon (corners, counter-clockwise seen from below is not required) in
-    the frame of URDF link `body`, metres. The corners lie in the sole plane (the floor contact)."""
+    """A foot's sole: polygon corners (any order; the support polygon is their convex hull) in the
+    frame of URDF link `body`, metres, on the sole plane (the plane that touches the floor)."""
 
     name: str
     body: str

@@ -75,19 +75,23 @@ def center_of_pressure(model: mujoco.MjModel, data: mujoco.MjData, layout: MjLay
 
 def support_polygon(model: mujoco.MjModel, data: mujoco.MjData, layout: MjLayout, robot: Robot) -> np.ndarray:
     """Corners (world x, y) [K, 2] of every sole whose foot touches the floor."""
-    touching = {model.geom_bodyid[data.contact[i].geom1] for i, _ in foot_contacts(model, data, layout)}
-    touching |= {model.geom_bodyid[data.contact[i].geom2] for i, _ in foot_contacts(model, data, layout)}
-    pts = []
-    for sole in robot.soles:
-        body_id = model.body(sole.body).id
-        foot = {b for b in layout.foot_body_ids if _foot_of(model, b, layout) == body_id}
-        if foot & touching:
-            pts += [data.site_xpos[s][:2] for s in layout.sole_corner_sites[sole.name]]
+    touching = set()
+    for i, _ in foot_contacts(model, data, layout):
+        c = data.contact[i]
+        other = c.geom2 if c.geom1 == layout.floor_geom_id else c.geom1
+        touching.add(_sole_body(model, int(model.geom_bodyid[other]), layout))
+    pts = [
+        data.site_xpos[s][:2]
+        for sole in robot.soles
+        if model.body(sole.body).id in touching
+        for s in layout.sole_corner_sites[sole.name]
+    ]
     return np.array(pts).reshape(-1, 2)
 
 
-def _foot_of(model: mujoco.MjModel, body: int, layout: MjLayout) -> int:
-    while model.body_parentid[body] in layout.foot_body_ids:
+def _sole_body(model: mujoco.MjModel, body: int, layout: MjLayout) -> int:
+    """The sole body a foot body is welded below (itself if it is one)."""
+    while model.body_parentid[body] in layout.foot_body_ids and model.body_jntnum[body] == 0:
         body = int(model.body_parentid[body])
     return body
 
