@@ -118,6 +118,13 @@ def test_bad_toml_names_file_and_line(tmp_path: Path) -> None:
     assert err.value.line is not None
 
 
+def test_misspelt_key_is_bad_input(tmp_path: Path) -> None:
+    path = _write_variant(tmp_path, "keep_joint_damping = false", "keep_joint_dampin = false")
+    with pytest.raises(BadInput, match="mujoco.keep_joint_dampin: unknown key") as err:
+        load_spec(path)
+    assert err.value.line is not None and "keep_joint_dampin" in path.read_text().splitlines()[err.value.line - 1]
+
+
 def test_posture_outside_limits_is_bad_input(tmp_path: Path) -> None:
     path = _write_variant(tmp_path, "left_knee_joint = 0.669", "left_knee_joint = 3.5")
     with pytest.raises(BadInput, match="left_knee_joint.*outside its limits"):

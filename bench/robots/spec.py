@@ -145,6 +145,11 @@ class _Reader:
             raise self.fail(full, f"expected {getattr(kind, '__name__', kind)}, got {type(value).__name__}")
         return value
 
+    def known(self, table: dict, keys: set[str], where: str) -> None:
+        for key in table:
+            if key not in keys:
+                raise self.fail(f"{where}.{key}", f"unknown key (known: {', '.join(sorted(keys))})")
+
     def names(self, table: dict, key: str, where: str, default: Any = ...) -> tuple[str, ...]:
         value = self.get(table, key, list, where, default)
         if not all(isinstance(v, str) for v in value):
@@ -171,16 +176,20 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
     name = r.get(raw, "name", str, "", path.stem)
     model = _model_source(r, r.get(raw, "model", dict, ""), path)
     joints = r.get(raw, "joints", dict, "")
+    r.known(joints, {"upper_body", "lock", "locked_q"}, "joints")
     upper = r.names(joints, "upper_body", "joints")
     if not upper:
         raise r.fail("joints.upper_body", "empty")
     standing_t = r.get(raw, "standing", dict, "", {})
+    r.known(standing_t, {"srdf_state", "joints"}, "standing")
     kp_t = r.get(raw, "keypoints", dict, "")
+    r.known(kp_t, set(KEYPOINT_NAMES), "keypoints")
     keypoints = {k: r.get(kp_t, k, str, "keypoints") for k in KEYPOINT_NAMES}
     soles = tuple(_sole(r, s, i) for i, s in enumerate(r.get(raw, "soles", list, "")))
     if not soles:
         raise r.fail("soles", "need at least one sole")
     gains_t = r.get(raw, "gains", dict, "", {})
+    r.known(gains_t, {"kp_per_effort", "kd_per_effort", "kp", "kd"}, "gains")
     gains = Gains(
         kp_per_effort=r.get(gains_t, "kp_per_effort", float, "gains", 10.0),
         kd_per_effort=r.get(gains_t, "kd_per_effort", float, "gains", 0.4),
@@ -197,6 +206,7 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
         limits[joint] = LimitOverride(**{k: r.get(table, k, float, f"limits.{joint}", None) for k in _LIMIT_FIELDS})
     mj_t = r.get(raw, "mujoco", dict, "", {})
     defaults = MujocoOptions()
+    r.known(mj_t, set(MujocoOptions.__dataclass_fields__), "mujoco")
     friction = r.get(mj_t, "friction", list, "mujoco", list(defaults.friction))
     if len(friction) != 3 or not all(isinstance(f, (int, float)) for f in friction):
         raise r.fail("mujoco.friction", "expected [sliding, torsional, rolling]")
@@ -230,6 +240,7 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
 
 
 def _model_source(r: _Reader, table: dict, path: Path) -> ModelSource:
+    r.known(table, {"distribution", "package_root", "urdf", "srdf", "package_dirs", "pelvis"}, "model")
     dist_name = r.get(table, "distribution", str, "model", None)
     if dist_name is not None:
         try:
@@ -256,6 +267,7 @@ def _sole(r: _Reader, table: Any, i: int) -> Sole:
     where = f"soles[{i}]"
     if not isinstance(table, dict):
         raise r.fail("soles", f"{where}: expected a table")
+    r.known(table, {"name", "body", "corners"}, "soles")
     corners = r.get(table, "corners", list, "soles")
     ok = len(corners) >= 3 and all(
         isinstance(c, list) and len(c) == 3 and all(isinstance(x, (int, float)) for x in c) for c in corners
