@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.bvh import rotation_channels, write_bvh
 from bench.paths import cache_dir
 
-VERSION = "1"  # bump when the generator changes: the cached files are rewritten
+VERSION = "2"  # bump when the generator changes: the cached files are rewritten
 FPS = 60.0
 UNIT_M = 0.0254 / 0.45  # CMU's length unit
 ROT_CHANNELS = ("Zrotation", "Yrotation", "Xrotation")
@@ -200,20 +200,21 @@ def _yaw(t: np.ndarray, keys: list[tuple[float, float]]) -> np.ndarray:
 
 
 def wave_two_arms(t: np.ndarray) -> Pose:
-    raise_in = min_jerk(t / 1.0) * min_jerk((6.0 - t) / 1.0)
-    sway = 0.12 * np.sin(2 * np.pi * 1.5 * (t - 1.0)) * min_jerk((t - 0.8) / 0.6) * min_jerk((5.2 - t) / 0.6)
     T = len(t)
-    up = np.array([0.34, 0.80, 0.10])
-    lw = _rest(1) + raise_in[:, None] * (up - _rest(1))
-    rw = _rest(-1) + raise_in[:, None] * (up * [-1, 1, 1] - _rest(-1))
+    side, up = np.array([0.62, 0.42, 0.10]), np.array([0.34, 0.80, 0.10])
+    path = [(0.0, _rest(1)), (0.6, side), (1.2, up), (4.8, up), (5.4, side), (6.0, _rest(1))]
+    lw = keyframes(t, path)  # out to the side, then overhead: the hand never passes the shoulder
+    rw = lw * [-1, 1, 1]
+    sway = 0.12 * np.sin(2 * np.pi * 1.5 * (t - 1.2)) * min_jerk((t - 1.2) / 0.4) * min_jerk((4.8 - t) / 0.4)
     lw[:, 0] += sway
     rw[:, 0] += sway
+    overhead = min_jerk((t - 0.6) / 0.6) * min_jerk((5.4 - t) / 0.6)
     return Pose(
         lw,
         rw,
         np.tile([1.0, -0.6, -0.3], (T, 1)),
         np.tile([-1.0, -0.6, -0.3], (T, 1)),
-        np.stack([np.zeros(T), 0.05 * np.sin(2 * np.pi * 1.5 * (t - 1.0)) * raise_in, np.zeros(T)], 1),
+        np.stack([np.zeros(T), 0.05 * np.sin(2 * np.pi * 1.5 * (t - 1.2)) * overhead, np.zeros(T)], 1),
         np.full(T, 3.0),
         np.zeros((T, 3)),
     )
