@@ -17,13 +17,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
 from bench import metrics as mt
+
+if TYPE_CHECKING:
+    from bench.motion import Motion
 
 RATE_HZ = 1000.0
 
@@ -59,7 +62,6 @@ class _Sensors(NamedTuple):
     foot_found: list[int]  # sensordata column: contacts of foot i with the floor
     all_found: int  # every contact in the model
     corners: slice  # [F * C * 3] sole corner positions (world)
-    act_frc: slice  # actuator_force of every actuator, in actuator id order
     joint_frc: slice  # applied actuator torque of every tracked joint (after the clamp)
 
 
@@ -100,6 +102,7 @@ class ReplayModel:
         if not np.all(m.jnt_actfrclimited[tj]):
             raise ValueError("tracked joints need actuatorfrcrange (the effort limit)")
         self.gear = m.actuator_gear[:, 0].copy()
+        self._check_actuators()
         self.root_qadr = int(
             m.jnt_qposadr[m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, layout.root_body)]]
         )
@@ -118,12 +121,41 @@ class ReplayModel:
             foot_found=[cols(f"replay_foot{i}").start for i in range(F)],
             all_found=cols("replay_all").start,
             corners=slice(c0, c0 + 3 * sum(self.n_corners)),
-            act_frc=slice(cols("replay_act0").start, cols(f"replay_act{m.nu - 1}").stop),
             joint_frc=slice(cols("replay_jfrc0").start, cols(f"replay_jfrc{len(layout.tracked_joints) - 1}").stop),
         )
         self.state_size = mujoco.mj_stateSize(m, _STATE)
         self.qpos_in_state = slice(1, 1 + m.nq)  # FULLPHYSICS: time, qpos, qvel, act, ...
         self.qvel_in_state = slice(1 + m.nq, 1 + m.nq + m.nv)
+
+    def _check_actuators(self) -> None:
+        m = self.model
+        used = np.concatenate([self.act_pos, self.act_vel, self.act_ff, self.held_pos, self.held_vel])
+        ok = (
+            (m.actuator_trntype[used] == mujoco.mjtTrn.mjTRN_JOINT)
+            & (m.actuator_dyntype[used] == mujoco.mjtDyn.mjDYN_NONE)
+            & (m.actuator_gaintype[used] == mujoco.mjtGain.mjGAIN_FIXED)
+            & np.isin(m.actuator_biastype[used], [mujoco.mjtBias.mjBIAS_NONE, mujoco.mjtBias.mjBIAS_AFFINE])
+        )
+        if not ok.all():
+            raise ValueError("replay actuators must be joint actuators with fixed gain and affine bias")
+        self.act_qadr = m.jnt_qposadr[m.actuator_trnid[:, 0]]
+        self.act_dadr = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+
+    def demanded_torque(self, acts: np.ndarray, ctrl: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """Joint torque [T, len(acts)] of actuators `acts` from their force law
+        gear (gain ctrl + b0 + b1 gear q + b2 gear qd), with ctrl clamped to its ctrlrange as
+        MuJoCo does, but WITHOUT the actuator's force clamp: the demand before any clamp."""
+        m = self.model
+        u = ctrl[:, acts]
+        lim = m.actuator_ctrllimited[acts].astype(bool)
+        lo, hi = m.actuator_ctrlrange[acts, 0], m.actuator_ctrlrange[acts, 1]
+        u = np.where(lim, np.clip(u, lo, hi), u)
+        g = self.gear[acts]
+        length = g * qpos[:, self.act_qadr[acts]]
+        velocity = g * qvel[:, self.act_dadr[acts]]
+        b = m.actuator_biasprm[acts]
+        force = m.actuator_gainprm[acts, 0] * u + b[:, 0] + b[:, 1] * length + b[:, 2] * velocity
+        return g * force
 
     @staticmethod
     def _add_sensors(spec: mujoco.MjSpec, layout: SimLayout) -> None:
@@ -155,10 +187,6 @@ class ReplayModel:
                 spec.add_sensor(
                     name=_corner_name(i, k), type=S.mjSENS_FRAMEPOS, objtype=O.mjOBJ_SITE, objname=site.name
                 )
-        for a, act in enumerate(spec.actuators):
-            spec.add_sensor(
-                name=f"replay_act{a}", type=S.mjSENS_ACTUATORFRC, objtype=O.mjOBJ_ACTUATOR, objname=act.name
-            )
         for k, j in enumerate(layout.tracked_joints):
             spec.add_sensor(name=f"replay_jfrc{k}", type=S.mjSENS_JOINTACTFRC, objtype=O.mjOBJ_JOINT, objname=j)
 
@@ -193,7 +221,7 @@ class Trace(NamedTuple):
     qvel: np.ndarray  # [T, nv]
     ctrl: np.ndarray  # [T, nu]
     q_ref: np.ndarray  # [T, J]
-    tau_demand: np.ndarray  # [T, J] PD + feed-forward, before the clamp
+    tau_demand: np.ndarray  # [T, J] PD + feed-forward, before any clamp (ReplayModel.demanded_torque)
     tau_applied: np.ndarray  # [T, J] after the clamp at the effort limit
     tau_held_demand: np.ndarray  # [T, L] legs
     floor_found: np.ndarray  # [T] robot-floor contacts
@@ -224,9 +252,9 @@ def simulate(
     states = np.concatenate([s0[None], state[0, :-1]], axis=0)
     sd = sensordata[0]
     s = rm.sensors
-    act = sd[:, s.act_frc] * rm.gear  # joint-space torque of each actuator
-    tau_demand = act[:, rm.act_pos] + act[:, rm.act_vel] + act[:, rm.act_ff]
-    held = act[:, rm.held_pos] + act[:, rm.held_vel]
+    qpos, qvel = states[:, rm.qpos_in_state], states[:, rm.qvel_in_state]
+    tau_demand = sum(rm.demanded_torque(a, ctrl, qpos, qvel) for a in (rm.act_pos, rm.act_vel, rm.act_ff))
+    held = sum(rm.demanded_torque(a, ctrl, qpos, qvel) for a in (rm.held_pos, rm.held_vel))
     w = sd[:, s.floor_wrench]
     F = len(rm.foot_ids)
     C = max(rm.n_corners) if rm.n_corners else 0
@@ -234,8 +262,8 @@ def simulate(
         raise ValueError("every sole needs the same number of corners")
     return Trace(
         times=np.arange(len(ctrl)) * rm.dt,
-        qpos=states[:, rm.qpos_in_state],
-        qvel=states[:, rm.qvel_in_state],
+        qpos=qpos,
+        qvel=qvel,
         ctrl=ctrl,
         q_ref=np.asarray(q_ref, dtype=float),
         tau_demand=tau_demand,
@@ -386,3 +414,148 @@ def floor_wrench(
         force += f
         torque += t + np.cross(c.pos, f)
     return force, torque
+
+
+# --- the benchmark protocol on a Robot ----------------------------------------------------------
+class ReplayResult(NamedTuple):
+    metrics: dict[str, Any]  # the CONTRACT `replay --json` fields, plus extras
+    series: ReplaySeries
+    robot: str
+    rrd_path: str | None
+
+
+def robot_layout(robot: Any) -> SimLayout:
+    """The SimLayout of a bench.robots.Robot (tracked = upper body, held = legs at standing)."""
+    mj = robot.mj
+    standing = np.asarray(mj.standing_qpos, dtype=float)
+    legs = tuple(robot.leg_joint_names)
+    return SimLayout(
+        tracked_joints=tuple(robot.upper_joint_names),
+        held_joints=legs,
+        held_q=tuple(float(standing[mj.qpos_adr[j]]) for j in legs),
+        foot_bodies=tuple(s.body for s in robot.soles),
+        sole_corners=tuple(np.array(s.corners, dtype=float) for s in robot.soles),
+        root_body=robot.pelvis,
+        floor_geom="floor",
+    )
+
+
+def robot_spec(robot: Any) -> mujoco.MjSpec:
+    """The robot's MjSpec before compilation (the replay adds its sensors to it)."""
+    from bench.robots import mjcf
+
+    if hasattr(mjcf, "build_spec"):
+        return mjcf.build_spec(robot)
+    # the same spec `mjcf.build` compiled: its URDF text and the exclusions its model holds
+    xml, _ = mjcf.urdf_for_mujoco(robot)
+    m = robot.mj_model()
+    names = []
+    for k in range(m.nexclude):
+        sig = int(m.exclude_signature[k])
+        names.append(tuple(sorted((m.body(sig >> 16).name, m.body(sig & 0xFFFF).name))))
+    return mjcf._spec(robot, xml, exclude=tuple(sorted(set(names))))
+
+
+_MODELS: dict[tuple[str, int], ReplayModel] = {}
+
+
+def replay_model(robot: Any) -> ReplayModel:
+    """The robot's replay model (compiled once per process and robot)."""
+    key = (robot.name, id(robot))
+    if key not in _MODELS:
+        rm = ReplayModel(robot_spec(robot), robot_layout(robot))
+        if rm.model.nq != robot.mj_model().nq:
+            raise RuntimeError("replay model differs from the robot's MuJoCo model")
+        _MODELS[key] = rm
+    return _MODELS[key]
+
+
+def _feed_forward(model: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    try:
+        from bench.plancheck import torques
+    except ImportError:  # the plan check not there yet: the same RNEA, here
+        import pinocchio as pin
+
+        data = model.createData()
+        return np.array([pin.rnea(model, data, a, b, c) for a, b, c in zip(q, qd, qdd, strict=True)])
+    return torques(model, q, qd, qdd)
+
+
+def _hands(model: Any, frames: list[int], q: np.ndarray) -> np.ndarray:
+    """Positions [T, H, 3] of frames in the fixed-base (pelvis) model at each row of q."""
+    import pinocchio as pin
+
+    data = model.createData()
+    out = np.empty((len(q), len(frames), 3))
+    for t, qt in enumerate(q):
+        pin.forwardKinematics(model, data, qt)
+        for h, f in enumerate(frames):
+            out[t, h] = pin.updateFramePlacement(model, data, f).translation
+    return out
+
+
+def replay(
+    robot: Any,
+    motion: Motion,
+    *,
+    human: Any = None,
+    rrd_path: str | None = None,
+    settle_s: float = 1.0,
+    hold_s: float = 1.0,
+    hand_rate_hz: float = 100.0,
+) -> ReplayResult:
+    """Replay `motion` (joints: the robot's upper body, any order) on `robot` and score it.
+
+    The motion's start posture is held `settle_s` before it plays and its end posture `hold_s`
+    after. `human` (a HumanMotion) is drawn beside the robot in the rerun log at `rrd_path`.
+    Hand error is sampled at `hand_rate_hz` (pinocchio FK of the upper-body model, pelvis frame).
+    """
+    t_build = time.perf_counter()
+    rm = replay_model(robot)  # compiled once per process: not part of the replay's wall time
+    wall0 = time.perf_counter()
+    build_s = wall0 - t_build
+    names = rm.layout.tracked_joints
+    missing = [j for j in names if j not in motion.joint_names]
+    if missing:
+        from bench.errors import BadInput
+
+        raise BadInput(f"the motion lacks upper-body joints of {robot.name}: {', '.join(missing)}")
+    cols = [motion.joint_names.index(j) for j in names]
+    dt = rm.dt
+    n_settle = int(round(settle_s / dt))
+    n_motion = int(np.ceil(motion.duration_s / dt - 1e-9))
+    n_hold = int(round(hold_s / dt))
+    T = n_settle + n_motion + n_hold
+    k = np.arange(T)
+    s = motion.sample(motion.t_start + (k - n_settle) * dt)
+    q_ref, qd_ref, qdd_ref = (a[:, cols] for a in s)
+    upper = robot.upper_model
+    # the fixed-base upper model orders joints as upper_joint_names (== names)
+    tau_ff = _feed_forward(upper, q_ref, qd_ref, qdd_ref)
+    qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
+    qpos0[rm.tracked_qadr] = q_ref[0]
+    tr = simulate(rm, qpos0, q_ref, qd_ref, tau_ff)
+
+    step = max(1, int(round(1.0 / (hand_rate_hz * dt))))
+    rows = np.arange(n_settle, n_settle + n_motion + 1, step)
+    frames = [upper.getFrameId(robot.keypoint_frames[h]) for h in ("right_hand", "left_hand")]
+    hands_sim = _hands(upper, frames, tr.qpos[rows][:, rm.tracked_qadr])
+    hands_plan = _hands(upper, frames, q_ref[rows])
+    metrics, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan)
+    metrics["hand_error_is"] = (
+        f"RMS over the motion sampled at {1.0 / (step * dt):g} Hz and both hands of |p_sim - p_plan|, "
+        "pelvis frame (fixed-base upper-body kinematics)"
+    )
+    metrics["robot"] = robot.name
+    metrics["rollout_wall_time_s"] = tr.wall_time_s
+    metrics["model_build_s"] = build_s
+    written = None
+    if rrd_path is not None:
+        from bench import rrlog
+
+        t_log = time.perf_counter()
+        written = str(rrlog.write_replay(rrd_path, robot, rm, series, human=human, motion=motion))
+        metrics["log_wall_time_s"] = time.perf_counter() - t_log
+    metrics["wall_time_s"] = time.perf_counter() - wall0  # control, simulation, metrics, log
+    metrics["real_time_factor"] = metrics["sim_time_s"] / metrics["wall_time_s"]
+    return ReplayResult(metrics, series, robot.name, written)

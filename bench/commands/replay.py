@@ -1,0 +1,161 @@
+"""`mimicbench replay FILE` and `mimicbench view RRD_OR_RUN_DIR`.
+
+`replay` imports the motion (any format, bench.importers), replays it in MuJoCo on the robot
+standing on the floor (bench.replay: PD + feed-forward within the torque limits, 1 kHz) and prints
+the CONTRACT `replay --json` fields first, then the extras (per-joint torque figures, what the
+torque and hand figures include, the import). `--rrd FILE` writes the rerun recording; when the
+motion names a clip found on the clip search path, the human skeleton is drawn beside the robot.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from bench.commands import emit
+from bench.errors import BadInput
+
+CONTRACT_KEYS = (
+    "fell",
+    "min_zmp_margin_m",
+    "zmp_outside_fraction",
+    "max_torque_demand_ratio",
+    "torque_saturation_fraction",
+    "joint_rmse_rad",
+    "hand_error_m",
+    "self_collision_steps",
+    "sim_time_s",
+    "wall_time_s",
+)
+
+
+def replay(file: Path, robot: str | None, format: str, fps: float | None, rrd: Path | None, as_json: bool) -> None:
+    emit(replay_file(file, robot, format, fps, rrd), as_json, _text)
+
+
+def _import(file: Path, robot: str | None, format: str, fps: float | None) -> tuple[Any, dict[str, Any]]:
+    try:
+        from bench.importers import load_motion_file
+    except ImportError:  # importers not there: our npz only
+        from bench.motion import load_motion
+
+        if format not in ("auto", "npz"):
+            raise BadInput(f"format {format!r} needs bench.importers", file) from None
+        motion, _ = load_motion(file)
+        return motion, {"file": str(file), "format": "npz", "robot": robot or motion.robot}
+    imported = load_motion_file(file, format=format, robot=robot, fps=fps)
+    return imported.motion, imported.describe()
+
+
+def find_clip(clip: str) -> Path | None:
+    """The clip file a motion names (a path, or a clip id on the clip search path)."""
+    if not clip:
+        return None
+    path = Path(clip)
+    if path.is_file():
+        return path
+    try:
+        from bench.clips import find_clips
+        from bench.paths import clip_search_path
+
+        for p in find_clips(clip_search_path()):
+            if p.stem == path.stem or p.name == path.name:
+                return p
+    except Exception:  # noqa: BLE001 - the skeleton is a courtesy: no clip, no skeleton
+        return None
+    return None
+
+
+def replay_file(
+    file: Path, robot: str | None = None, format: str = "auto", fps: float | None = None, rrd: Path | None = None
+) -> dict[str, Any]:
+    from bench.replay import replay as run
+    from bench.robots import load_robot
+
+    file = Path(file)
+    motion, described = _import(file, robot, format, fps)
+    name = robot or described.get("robot") or motion.robot
+    if not name:
+        raise BadInput("the motion names no robot: give --robot", file)
+    rob = load_robot(name)
+    human = None
+    if rrd is not None:
+        clip = find_clip(motion.clip)
+        if clip is not None:
+            try:
+                from bench.clips import load_clip
+
+                human = load_clip(clip)
+            except BadInput:
+                human = None
+    result = run(rob, motion, human=human, rrd_path=None if rrd is None else str(rrd))
+    m = result.metrics
+    out = {k: m[k] for k in CONTRACT_KEYS}
+    out.update({k: v for k, v in m.items() if k not in out})
+    out["rrd_path"] = result.rrd_path
+    out["human_skeleton"] = None if human is None else str(human.path)
+    out["import"] = described
+    return out
+
+
+def _text(obj: dict[str, Any]) -> str:
+    def num(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    lines = [f"replay of {obj['import'].get('file', '')} on {obj.get('robot', '')}"]
+    lines += [f"  {k}: {num(obj[k])}" for k in CONTRACT_KEYS]
+    worst = sorted(obj["max_torque_demand_ratio_per_joint"].items(), key=lambda kv: -kv[1])[:3]
+    lines.append("  worst torque demand: " + ", ".join(f"{j} {r:.3g}" for j, r in worst))
+    lines.append(f"  real-time factor: {obj['real_time_factor']:.1f}x")
+    lines.append(f"  torque: {obj['torque_demand_is']}")
+    lines.append(f"  hand error: {obj['hand_error_is']}")
+    if obj.get("rrd_path"):
+        lines.append(f"  recording: {obj['rrd_path']}  (mimicbench view {obj['rrd_path']})")
+    return "\n".join(lines)
+
+
+# --- view --------------------------------------------------------------------------------------
+def recordings(path: Path) -> list[Path]:
+    """The .rrd files a path stands for: the file itself, or every .rrd under a run directory."""
+    path = Path(path)
+    if path.is_file():
+        if path.suffix != ".rrd":
+            raise BadInput("not a rerun recording (.rrd)", path)
+        return [path]
+    if path.is_dir():
+        found = sorted(path.rglob("*.rrd"))
+        if not found:
+            raise BadInput("no .rrd recordings in this directory", path)
+        return found
+    raise BadInput("no such file or directory", path)
+
+
+def has_display() -> bool:
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _rerun_command() -> list[str]:
+    exe = shutil.which("rerun")
+    return [exe] if exe else [sys.executable, "-m", "rerun"]
+
+
+def view(path: Path) -> None:
+    files = recordings(path)
+    cmd = [*_rerun_command(), *map(str, files)]
+    if has_display():
+        subprocess.run(cmd, check=False)
+        return
+    names = " ".join(str(f) for f in files)
+    sys.stdout.write(
+        "No display here, so the viewer cannot open. Either:\n"
+        f"  - on a machine with a display (and rerun-sdk 0.41): rerun {names}\n"
+        f"  - or serve it to a browser from here: rerun --serve-web {names}\n"
+        "    then open http://localhost:9090 (forward the ports 9090 and 9876 over ssh if remote:\n"
+        "    ssh -L 9090:localhost:9090 -L 9876:localhost:9876 THIS_HOST)\n"
+    )

@@ -1,0 +1,300 @@
+"""The rerun recording of one replay: one .rrd with its default blueprint.
+
+Entities (timeline `time`, seconds from the start of the replay):
+  world/floor                      static box
+  world/robot/<body>               Transform3D columns (body pose, 50 Hz); its visual meshes are
+  world/robot/<body>/mesh<k>       static Mesh3D in the body frame, logged once
+  world/human                      static offset (beside the robot) and scale
+  world/human/bones                LineStrips3D columns (the mocap skeleton, 50 Hz)
+  world/zmp                        Points3D columns (ZMP / centre of pressure on the floor, 100 Hz)
+  world/support                    LineStrips3D columns (support polygon, 50 Hz)
+  plots/torque_ratio               Scalars: |tau demanded| / tau_max per upper-body joint (200 Hz)
+  plots/q/<joint>                  Scalars: q simulated and q planned, shoulders and elbows (200 Hz)
+  plots/zmp_margin                 Scalars: signed ZMP margin, m (200 Hz)
+Everything goes through `rr.send_columns` (one call per entity), never per-frame `rr.log`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from bench import metrics as mt
+
+TIMELINE = "time"
+POSE_HZ = 50.0
+ZMP_HZ = 100.0
+PLOT_HZ = 200.0
+HUMAN_OFFSET_Y = -1.0  # m: the human stands beside the robot, on its right
+
+
+def blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="robot, human, ZMP and support polygon"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="plots/torque_ratio", name="|tau demanded| / tau_max"),
+                rrb.TimeSeriesView(origin="plots/q", name="q simulated vs planned (shoulders, elbows)"),
+                rrb.TimeSeriesView(origin="plots/zmp_margin", name="ZMP margin (m, + inside)"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+def _every(times: np.ndarray, hz: float) -> np.ndarray:
+    dt = float(times[1] - times[0]) if len(times) > 1 else 1.0
+    return np.arange(0, len(times), max(1, int(round(1.0 / (hz * dt)))))
+
+
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # area-weighted face normals
+    idx = f.reshape(-1)
+    n = np.column_stack([np.bincount(idx, np.repeat(fn[:, k], 3), minlength=len(v)) for k in range(3)])
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(norm > 0, norm, 1.0)
+
+
+def _visual_meshes(model: mujoco.MjModel) -> dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """body id -> [(vertices in the body frame, faces, rgba)] of its visual mesh geoms (collision
+    meshes where a body has no visual one)."""
+    out: dict[int, list] = {}
+    mesh = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH and model.geom_bodyid[g]]
+    visual = {g for g in mesh if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0}
+    visual_bodies = {int(model.geom_bodyid[g]) for g in visual}
+    for g in mesh:
+        body = int(model.geom_bodyid[g])
+        if body in visual_bodies and g not in visual:
+            continue  # a collision mesh where the body has a visual one
+        mid = int(model.geom_dataid[g])
+        va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+        fa, fnum = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+        v = model.mesh_vert[va : va + vn].astype(float)
+        f = model.mesh_face[fa : fa + fnum].astype(np.uint32)
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, model.geom_quat[g])
+        v = v @ R.reshape(3, 3).T + model.geom_pos[g]
+        mat = int(model.geom_matid[g])
+        rgba = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
+        out.setdefault(body, []).append((v, f, rgba))
+    return out
+
+
+_MESH_CACHE: dict[int, tuple[mujoco.MjModel, dict[int, list[rr.Mesh3D]]]] = {}
+
+
+def _mesh_archetypes(model: mujoco.MjModel) -> dict[int, list[rr.Mesh3D]]:
+    """The robot's meshes as rerun archetypes, built once per model (a benchmark logs many runs)."""
+    hit = _MESH_CACHE.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    out = {
+        b: [
+            rr.Mesh3D(
+                vertex_positions=v.astype(np.float32),
+                triangle_indices=f,
+                vertex_normals=_vertex_normals(v, f).astype(np.float32),
+                albedo_factor=(np.clip(rgba, 0, 1) * 255).astype(np.uint8),
+            )
+            for v, f, rgba in parts
+        ]
+        for b, parts in _visual_meshes(model).items()
+    }
+    _MESH_CACHE[id(model)] = (model, out)
+    return out
+
+
+def _quat_xyzw(wxyz: np.ndarray) -> np.ndarray:
+    return np.concatenate([wxyz[..., 1:], wxyz[..., :1]], axis=-1)
+
+
+def _arm_joints(robot: Any) -> list[str]:
+    """Shoulder and elbow joints: the first four joints of each hand's chain that the two hands
+    do not share (the torso or waist joints are shared)."""
+    model = robot.upper_model
+    chains = []
+    for hand in ("left_hand", "right_hand"):
+        f = model.getFrameId(robot.keypoint_frames[hand])
+        chains.append([model.names[j] for j in model.supports[model.frames[f].parentJoint] if j > 0])
+    shared = set(chains[0]) & set(chains[1])
+    return [j for chain in chains for j in [n for n in chain if n not in shared][:4]]
+
+
+def write_replay(
+    path: str | Path,
+    robot: Any,
+    rm: Any,
+    series: Any,
+    *,
+    human: Any = None,
+    motion: Any = None,
+) -> Path:
+    """Write the recording of a replay (bench.replay.ReplaySeries) to `path` (.rrd)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(application_id="mimicbench", recording_id=f"replay-{robot.name}-{path.stem}")
+    rec.save(path, default_blueprint=blueprint())
+    try:
+        _log_scene(rec, robot, rm, series)
+        if human is not None:
+            _log_human(rec, robot, series, human, motion)
+        _log_plots(rec, robot, series)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return path
+
+
+def _time(times: np.ndarray) -> rr.TimeColumn:
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype=float))
+
+
+def _log_scene(rec: rr.RecordingStream, robot: Any, rm: Any, series: Any) -> None:
+    model = rm.model
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(
+        "world/floor",
+        rr.Boxes3D(centers=[[0.0, -0.5, -0.005]], half_sizes=[[1.5, 1.5, 0.005]], colors=[[200, 200, 200, 120]]),
+        static=True,
+    )
+    meshes = _mesh_archetypes(model)
+    bodies = sorted(meshes)
+    for b in bodies:
+        name = model.body(b).name
+        for k, mesh in enumerate(meshes[b]):
+            rec.log(f"world/robot/{name}/mesh{k}", mesh, static=True)
+    # body poses at POSE_HZ from the recorded states
+    rows = _every(series.times, POSE_HZ)
+    data = mujoco.MjData(model)
+    pos = np.empty((len(rows), len(bodies), 3))
+    quat = np.empty((len(rows), len(bodies), 4))
+    for i, r in enumerate(rows):
+        data.qpos[:] = series.qpos[r]
+        mujoco.mj_kinematics(model, data)
+        pos[i] = data.xpos[bodies]
+        quat[i] = data.xquat[bodies]
+    t = _time(series.times[rows])
+    for j, b in enumerate(bodies):
+        rec.send_columns(
+            f"world/robot/{model.body(b).name}",
+            indexes=[t],
+            columns=rr.Transform3D.columns(translation=pos[:, j], quaternion=_quat_xyzw(quat[:, j])),
+        )
+    # ZMP on the floor (where defined) and the support polygon
+    zr = _every(series.times, ZMP_HZ)
+    zmp = series.zmp_xy[zr]
+    ok = np.all(np.isfinite(zmp), axis=1)
+    if ok.any():
+        pts = np.column_stack([zmp[ok], np.full(ok.sum(), 0.002)])
+        margin = series.zmp_margin_m[zr][ok]
+        colors = np.where((margin >= 0)[:, None], [[40, 180, 60, 255]], [[220, 40, 40, 255]]).astype(np.uint8)
+        rec.send_columns(
+            "world/zmp",
+            indexes=[_time(series.times[zr][ok])],
+            columns=rr.Points3D.columns(positions=pts, colors=colors, radii=np.full(len(pts), 0.02, np.float32)),
+        )
+    strips, lengths = [], []
+    for poly in _support_polygons(series.corners_xy[rows], series.foot_contact[rows]):
+        if len(poly):
+            loop = np.vstack([poly, poly[:1]])
+            strips.append(np.column_stack([loop, np.full(len(loop), 0.001)]))
+            lengths.append(1)
+        else:
+            lengths.append(0)
+    if strips:
+        rec.log("world/support", rr.LineStrips3D.from_fields(colors=[[30, 110, 230, 255]]), static=True)
+        rec.send_columns(
+            "world/support",
+            indexes=[t],
+            columns=rr.LineStrips3D.columns(strips=strips).partition(lengths),
+        )
+
+
+def _support_polygons(corners_xy: np.ndarray, feet: np.ndarray, quantum_m: float = 5e-4) -> list[np.ndarray]:
+    """Support polygon of each row; rows whose feet and corners (to `quantum_m`) agree share one."""
+    T = len(corners_xy)
+    grid = np.round(corners_xy / quantum_m).astype(np.int64)
+    grid[~feet] = 0
+    key = np.concatenate([feet.astype(np.int64), grid.reshape(T, -1)], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    polys = [mt.support_polygon(corners_xy[t][feet[t]].reshape(-1, 2)) for t in first]
+    return [polys[i] for i in inverse.reshape(-1)]
+
+
+def _log_human(rec: rr.RecordingStream, robot: Any, series: Any, human: Any, motion: Any) -> None:
+    """The mocap skeleton, scaled to the robot's pelvis height, beside the robot, on the replay's
+    clock: human frame n plays when the motion plays it (`motion.frame_times[n]`)."""
+    P = np.asarray(human.positions, dtype=float)  # [T, J, 3]
+    parents = np.asarray(human.parents)
+    try:
+        pelvis_h = float(human.position("pelvis")[0, 2])
+    except Exception:  # noqa: BLE001 - no canonical pelvis: use the root
+        pelvis_h = float(P[0, int(np.flatnonzero(parents < 0)[0]), 2])
+    scale = float(robot.standing_q[2]) / pelvis_h if pelvis_h > 0 else 1.0
+    times = np.asarray(human.times, dtype=float)
+    if motion is not None and len(motion.frame_times) == len(times):
+        times = np.asarray(motion.frame_times, dtype=float) - motion.t_start
+    times = times + series.settle_s
+    step = max(1, int(round(len(times) / max(times[-1] - times[0], 1e-9) / POSE_HZ)))
+    rows = np.arange(0, len(times), step)
+    child = np.flatnonzero(parents >= 0)
+    seg = np.stack([P[rows][:, parents[child]], P[rows][:, child]], axis=2)  # [N, B, 2, 3]
+    rec.log(
+        "world/human",
+        rr.Transform3D(translation=[0.0, HUMAN_OFFSET_Y, 0.0], scale=scale),
+        static=True,
+    )
+    rec.log("world/human/bones", rr.LineStrips3D.from_fields(colors=[[230, 140, 20, 255]]), static=True)
+    rec.send_columns(
+        "world/human/bones",
+        indexes=[_time(times[rows])],
+        columns=rr.LineStrips3D.columns(strips=seg.reshape(-1, 2, 3).astype(np.float32)).partition(
+            [len(child)] * len(rows)
+        ),
+    )
+
+
+def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
+    rows = _every(series.times, PLOT_HZ)
+    t = _time(series.times[rows])
+    names = list(series.joint_names)
+    ratio = np.abs(series.tau_demand[rows]) / series.tau_limit
+    rec.log("plots/torque_ratio", rr.SeriesLines(names=names), static=True)
+    rec.send_columns(
+        "plots/torque_ratio",
+        indexes=[t],
+        columns=rr.Scalars.columns(scalars=ratio.reshape(-1)).partition([len(names)] * len(rows)),
+    )
+    rec.log("plots/torque_ratio/limit", rr.SeriesLines(names=["limit"], colors=[[0, 0, 0]]), static=True)
+    rec.send_columns(
+        "plots/torque_ratio/limit",
+        indexes=[_time(series.times[[0, -1]])],
+        columns=rr.Scalars.columns(scalars=[1.0, 1.0]),
+    )
+    for j in _arm_joints(robot):
+        if j not in names:
+            continue
+        k = names.index(j)
+        both = np.column_stack([series.q[rows, k], series.q_ref[rows, k]])
+        rec.log(f"plots/q/{j}", rr.SeriesLines(names=[f"{j} sim", f"{j} plan"]), static=True)
+        rec.send_columns(
+            f"plots/q/{j}",
+            indexes=[t],
+            columns=rr.Scalars.columns(scalars=both.reshape(-1)).partition([2] * len(rows)),
+        )
+    margin = series.zmp_margin_m[rows]
+    ok = np.isfinite(margin)
+    rec.log("plots/zmp_margin", rr.SeriesLines(names=["ZMP margin"]), static=True)
+    if ok.any():
+        rec.send_columns(
+            "plots/zmp_margin",
+            indexes=[_time(series.times[rows][ok])],
+            columns=rr.Scalars.columns(scalars=margin[ok]),
+        )
