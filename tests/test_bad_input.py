@@ -301,6 +301,17 @@ def test_the_base_file_is_valid(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert "cmu_mb" in capsys.readouterr().out
 
 
+def test_asf_option_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "14_01.amc").write_text(":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0 0 0 0 0\n")
+    assert main(["clips", "info", str(tmp_path / "14_01.amc"), "--asf", str(tmp_path / "14.asf")]) == 2
+    assert capsys.readouterr().err == f"mimicbench: error: {tmp_path / '14.asf'}: no such file\n"
+    valid_bvh(tmp_path / "ok.bvh")
+    assert main(["clips", "info", str(tmp_path / "14_01.amc"), "--asf", str(tmp_path / "ok.bvh")]) == 2
+    assert "not an ASF skeleton file" in capsys.readouterr().err
+    assert main(["clips", "info", str(tmp_path / "ok.bvh"), "--asf", str(tmp_path / "14.asf")]) == 2
+    assert "goes with an .amc clip" in capsys.readouterr().err
+
+
 def test_there_are_at_least_15_kinds() -> None:
     assert len(CASES) >= 15
 

@@ -42,6 +42,8 @@ def load_clip(path: str | Path, asf: str | Path | None = None) -> HumanMotion:
     if suffix == ".bvh":
         from bench.clips.bvh import bvh_to_raw, read_bvh
 
+        if asf is not None:
+            raise BadInput("an ASF skeleton (--asf) goes with an .amc clip, not a .bvh file", path)
         return build_human(bvh_to_raw(read_bvh(path)), path)
     if suffix == ".amc":
         from bench.clips.asfamc import amc_to_raw, read_amc, read_asf
