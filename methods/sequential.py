@@ -1,0 +1,628 @@
+"""Sequential physical constraints (Ruchanurucks et al., ICRA 2006; the seed paper's ref. [5]).
+
+The limits are imposed one after another, each stage staying as close as it can to the stage before:
+1. kinematic: eq. (1) per frame under position limits (bench/ik.py's FrameSolver, warm started,
+   first/last frame = q_start/q_end), the frames joined by bench.ik.box_spline: the curve the
+   kinematic baseline plays;
+2. velocity: min sum_n ||q(t_n) - q1(t_n)||^2 + w ||qdd(t_n) - qdd1(t_n)||^2  s.t. |qd(t)| <= qd+,
+   one convex QP per joint (the constraint is separable), the clip's own time axis kept;
+3. torque: the same objective against stage 2, s.t. |tau(q, qd, qdd)| <= tau+ (pinocchio RNEA):
+   a sequential QP on the RNEA derivatives, elastic (l1 slacks), Levenberg-Marquardt damped.
+A stage imposes only its own limit (and rest, q = q_start / q_end with qd = qdd = 0, at the ends as
+eq. (3) asks): what a later stage breaks again of an earlier limit is the finding the seed paper
+reports against this approach. `keep_position_limits=true` makes stages 2 and 3 keep
+q- <= q <= q+ too (off by default: the sequential paradigm hands each limit to one stage).
+`order="torque,velocity"` swaps stages 2 and 3.
+
+All stages work on one curve: the cubic B-spline with a knot at every frame that stage 1 builds.
+The output motion is that very spline, so the 1 kHz plan check samples the curve the stages
+constrained. Velocity is constrained exactly (qd is quadratic per piece: its extrema are found and
+added as constraint times until none exceeds); torque on the plan check's 1 kHz grid plus every
+frame. The torque stage's correction lives on a coarser B-spline (every `torque_knot_spacing_s`,
+a subset of the frame knots, so the corrected curve stays on the frame knots exactly): the QP then
+scales with the clip's length at a few dozen unknowns per joint and second.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+import scipy.sparse as sp
+
+from bench.ik import FrameSolver, box_spline
+from bench.motion import Motion
+from bench.plancheck import torques
+from bench.problem import Problem
+from bench.trajqp import SplineBasis, solve_qp
+from methods import MethodResult, config_dict
+
+_DEBUG = bool(os.environ.get("MIMICBENCH_SEQUENTIAL_DEBUG"))
+
+
+@dataclass(frozen=True)
+class Config:
+    order: Literal["velocity,torque", "torque,velocity"] = "velocity,torque"
+    smooth_weight: float = 1e-6  # s^4: weight of a correction's acceleration against its size
+    keep_position_limits: bool = False  # stages 2 and 3 also keep q within its limits
+    rest_ends: bool = True  # q = q_start / q_end with qd = qdd = 0 at the ends (eq. 3)
+    margin: float = 2e-3  # stages aim at (1 - margin) x limit, so the plan check sees <= 1
+    check_rate_hz: float = 1000.0  # the torque (and position) grid, as the plan check samples
+    torque_knot_spacing_s: float = 0.025  # knots of the torque stage's correction (0: every frame)
+    active_fraction: float = 0.7  # torque rows enter the QP from this fraction of the limit
+    slack_weight: float = 1e3  # elastic penalty on torque-limit excess (per unit of ratio)
+    damping: float = 1e-3  # initial Levenberg-Marquardt damping of the torque SQP
+    max_iterations: int = 60  # torque SQP iterations (accepted steps and rejections)
+    max_refinements: int = 12  # velocity stage: rounds of adding constraint times
+    step_tol: float = 1e-5  # rad: the torque SQP has converged when no coefficient moves more,
+    objective_tol: float = 1e-4  # or a step would lower the merit by less than this fraction
+    tolerance: float = 1e-6  # a stage meets its limit when its ratio <= 1 + tolerance
+    ik_max_iterations: int = 10  # stage 1: Gauss-Newton steps per frame (bench.ik)
+    ik_tol: float = 1e-6
+    ik_damping: float = 1e-6
+    sigma: float | None = None  # override the problem's keypoint weight in stage 1
+
+
+class Measure(NamedTuple):
+    """A curve's limit ratios, max over time, per joint [J] (the 1 kHz grid; velocity exact)."""
+
+    velocity_ratio: np.ndarray
+    torque_ratio: np.ndarray
+    position_violation_rad: np.ndarray
+
+
+class StageReport(NamedTuple):
+    stage: str  # "kinematic", "velocity" or "torque"
+    converged: bool
+    constraint_met: bool  # the stage's own limit holds on its output
+    max_velocity_ratio: float
+    max_torque_ratio: float
+    max_position_violation_rad: float
+    worst_velocity_joint: str
+    worst_torque_joint: str
+    iterations: int
+    time_s: float
+    message: str
+
+
+class Infeasible(Exception):
+    """No trajectory can meet a stage's limit (e.g. gravity alone exceeds it at a rest posture)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Measuring a curve
+
+
+def check_times(basis: SplineBasis, rate_hz: float) -> np.ndarray:
+    """The plan check's grid (bench.plancheck.sample_times) and every breakpoint."""
+    t0, t1 = basis.t_start, basis.t_end
+    grid = np.linspace(t0, t1, max(2, int(np.ceil((t1 - t0) * rate_hz)) + 1))
+    return np.unique(np.concatenate([grid, basis.breakpoints]))
+
+
+def velocity_extrema(basis: SplineBasis, coefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint, times and values of qd at every breakpoint and at each piece's extremum (qd is
+    quadratic on a piece, extremal where the linear qdd crosses zero): two [2P - 1, J] arrays."""
+    coefs = np.asarray(coefs, dtype=float).reshape(basis.n_coef, -1)
+    spline = basis.spline(coefs)
+    bp = basis.breakpoints
+    qd_bp, qdd = spline(bp, nu=1), spline(bp, nu=2)
+    a, b = qdd[:-1], qdd[1:]
+    cross = a * b < 0
+    frac = np.divide(a, a - b, out=np.zeros_like(a), where=cross)
+    tstar = bp[:-1, None] + frac * np.diff(bp)[:, None]
+    qd_star = np.column_stack([basis.spline(coefs[:, j])(tstar[:, j], nu=1) for j in range(coefs.shape[1])])
+    qd_star[~cross] = qd_bp[:-1][~cross]
+    times = np.concatenate([np.repeat(bp[:, None], coefs.shape[1], axis=1), tstar])
+    return times, np.concatenate([qd_bp, qd_star])
+
+
+def measure(problem: Problem, basis: SplineBasis, coefs: np.ndarray, rate_hz: float = 1000.0) -> Measure:
+    lim = problem.limits
+    times = check_times(basis, rate_hz)
+    spline = basis.spline(coefs)
+    q, qd, qdd = spline(times), spline(times, nu=1), spline(times, nu=2)
+    _, qd_ext = velocity_extrema(basis, coefs)
+    vel = np.max(np.abs(qd_ext), axis=0) / lim.qd_max
+    tau = np.abs(torques(problem.model, q, qd, qdd)) / lim.tau_max
+    pos = np.max(np.maximum(np.maximum(q - lim.q_max, lim.q_min - q), 0.0), axis=0)
+    return Measure(vel, tau.max(axis=0), pos)
+
+
+def report(
+    stage: str,
+    problem: Problem,
+    basis: SplineBasis,
+    coefs: np.ndarray,
+    config: Config,
+    *,
+    converged: bool,
+    iterations: int,
+    time_s: float,
+    message: str = "",
+) -> StageReport:
+    """The stage's output measured like the plan check measures, and whether its own limit holds."""
+    m = measure(problem, basis, coefs, config.check_rate_hz)
+    tol = 1.0 + config.tolerance
+    pos_ok = float(m.position_violation_rad.max()) <= 1e-6
+    met = {
+        "kinematic": pos_ok,
+        "velocity": float(m.velocity_ratio.max()) <= tol,
+        "torque": float(m.torque_ratio.max()) <= tol,
+    }[stage]
+    if config.keep_position_limits:
+        met = met and pos_ok
+    names = problem.joint_names
+    return StageReport(
+        stage=stage,
+        converged=bool(converged),
+        constraint_met=bool(met),
+        max_velocity_ratio=float(m.velocity_ratio.max()),
+        max_torque_ratio=float(m.torque_ratio.max()),
+        max_position_violation_rad=float(m.position_violation_rad.max()),
+        worst_velocity_joint=names[int(np.argmax(m.velocity_ratio))],
+        worst_torque_joint=names[int(np.argmax(m.torque_ratio))],
+        iterations=int(iterations),
+        time_s=float(time_s),
+        message=message,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Pieces shared by stages 2 and 3
+
+
+class Target(NamedTuple):
+    """What a stage stays close to: the previous stage's values and accelerations at the frames."""
+
+    times: np.ndarray
+    q: np.ndarray  # [N, J]
+    qdd: np.ndarray  # [N, J]
+    weight: float
+
+
+def target(basis: SplineBasis, coefs: np.ndarray, times: np.ndarray, weight: float) -> Target:
+    return Target(times, basis.design(times, 0) @ coefs, basis.design(times, 2) @ coefs, weight)
+
+
+def objective(basis: SplineBasis, coefs: np.ndarray, tgt: Target) -> float:
+    """sum_n ||q(t_n) - q_prev(t_n)||^2 + w ||qdd(t_n) - qdd_prev(t_n)||^2 over the joints."""
+    r0 = basis.design(tgt.times, 0) @ coefs - tgt.q
+    r2 = basis.design(tgt.times, 2) @ coefs - tgt.qdd
+    return float(np.sum(r0**2) + tgt.weight * np.sum(r2**2))
+
+
+def _quadratic(space: SplineBasis, basis: SplineBasis, coefs: np.ndarray, tgt: Target):
+    """The objective at coefs + (a curve of `space` with coefficients x), per joint:
+    1/2 x'Hx + g[:, j]'x + const (H shared by the joints)."""
+    B0, B2 = space.design(tgt.times, 0), space.design(tgt.times, 2)
+    r0 = basis.design(tgt.times, 0) @ coefs - tgt.q
+    r2 = basis.design(tgt.times, 2) @ coefs - tgt.qdd
+    H = sp.csc_matrix(2.0 * (B0.T @ B0 + tgt.weight * (B2.T @ B2)))
+    g = 2.0 * (B0.T @ r0 + tgt.weight * (B2.T @ r2))
+    return H, np.asarray(g)
+
+
+def _ends(space: SplineBasis, basis: SplineBasis, coefs: np.ndarray, problem: Problem):
+    """Rest at both ends for coefs + x: E x = e[:, j] (q, qd, qdd at t_start, then at t_end)."""
+    ts = [basis.t_start, basis.t_end]
+    E = sp.vstack([space.design([t], nu) for t in ts for nu in range(3)], format="csr")
+    Eb = sp.vstack([basis.design([t], nu) for t in ts for nu in range(3)], format="csr")
+    zeros = np.zeros(problem.n_joints)
+    e = np.stack([problem.q_start, zeros, zeros, problem.q_end, zeros, zeros])
+    return E, e - Eb @ coefs
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage: velocity limits
+
+
+def limit_velocity(
+    problem: Problem, basis: SplineBasis, prev: np.ndarray, config: Config
+) -> tuple[np.ndarray, StageReport]:
+    """Closest curve to `prev` [n_coef, J] with |qd| <= (1 - margin) qd+ everywhere: one QP per
+    joint on the whole coefficient vector; constraint times are the breakpoints and every piece's
+    velocity extremum, refined until no extremum exceeds the bound."""
+    start = time.perf_counter()
+    lim = problem.limits
+    tgt = target(basis, prev, problem.times, config.smooth_weight)
+    zero = np.zeros_like(prev)
+    H, g = _quadratic(basis, basis, zero, tgt)
+    E, e = _ends(basis, basis, zero, problem)
+    bound = (1.0 - config.margin) * lim.qd_max
+    ext_times, _ = velocity_extrema(basis, prev)
+    grid = check_times(basis, config.check_rate_hz)
+    out = np.array(prev, dtype=float)
+    iterations, rounds, converged, message = 0, 0, True, ""
+    for j, name in enumerate(problem.joint_names):
+        pts = np.unique(ext_times[:, j])
+        pos_pts = np.unique(np.concatenate([problem.times, basis.breakpoints]))
+        for r in range(config.max_refinements + 1):
+            rounds = max(rounds, r + 1)
+            rows = [basis.design(pts, 1)]
+            lo, hi = [np.full(len(pts), -bound[j])], [np.full(len(pts), bound[j])]
+            if config.keep_position_limits:
+                rows.append(basis.design(pos_pts, 0))
+                lo.append(np.full(len(pos_pts), lim.q_min[j]))
+                hi.append(np.full(len(pos_pts), lim.q_max[j]))
+            sol = solve_qp(
+                H,
+                g[:, j],
+                A_eq=E if config.rest_ends else None,
+                b_eq=e[:, j] if config.rest_ends else None,
+                A_in=sp.vstack(rows),
+                lo=np.concatenate(lo),
+                hi=np.concatenate(hi),
+            )
+            iterations += sol.iterations
+            if sol.status == "infeasible":
+                raise Infeasible(f"{name}: no curve between the rest postures keeps |qd| <= {lim.qd_max[j]:g} rad/s")
+            if sol.status not in ("solved", "almost_solved"):
+                converged, message = False, f"{name}: velocity QP {sol.status}"
+                break
+            out[:, j] = sol.x
+            t_ext, qd_ext = velocity_extrema(basis, out[:, j])
+            new_pts = t_ext[np.abs(qd_ext[:, 0]) > bound[j] * (1.0 + 1e-9), 0]
+            new_pos = np.zeros(0)
+            if config.keep_position_limits:
+                qg = basis.spline(out[:, j])(grid)
+                new_pos = grid[(qg > lim.q_max[j] + 1e-9) | (qg < lim.q_min[j] - 1e-9)]
+            if len(new_pts) == 0 and len(new_pos) == 0:
+                break
+            pts = np.unique(np.concatenate([pts, new_pts]))
+            pos_pts = np.unique(np.concatenate([pos_pts, new_pos]))
+        else:
+            converged, message = False, f"{name}: limits still exceeded after {config.max_refinements} refinements"
+    rep = report(
+        "velocity",
+        problem,
+        basis,
+        out,
+        config,
+        converged=converged,
+        iterations=iterations,
+        time_s=time.perf_counter() - start,
+        message=message or f"{problem.n_joints} joint QPs, at most {rounds} constraint-time round(s)",
+    )
+    return out, rep
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage: torque limits
+
+
+class Linear(NamedTuple):
+    """tau_j / tau+_j at the rows (time, joint j) and its Jacobian in the correction's coefficients
+    (joint-major columns: x[k * n + i] is coefficient i of joint k)."""
+
+    ratio: np.ndarray  # [R]
+    G: sp.csr_matrix  # [R, n * J]
+
+
+def _local_basis(space: SplineBasis, times: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """First coefficient of each time's support and the [T, k+1] basis values for nu = 0, 1, 2."""
+    k = space.degree
+    first = np.clip(np.searchsorted(space.knots, times, side="right") - 1 - k, 0, space.n_coef - k - 1)
+    local = []
+    for nu in range(3):
+        D = sp.coo_matrix(space.design(times, nu))
+        dense = np.zeros((len(times), k + 1))
+        np.add.at(dense, (D.row, D.col - first[D.row]), D.data)
+        local.append(dense)
+    return first, local
+
+
+def linearise(
+    model: pin.Model,
+    basis: SplineBasis,
+    coefs: np.ndarray,
+    space: SplineBasis,
+    times: np.ndarray,
+    joints: np.ndarray,
+    tau_max: np.ndarray,
+) -> Linear:
+    """tau/tau+ of the curve `coefs` at rows (times[r], joints[r]), and its derivative wrt a
+    correction on `space`: dtau/dq B + dtau/dqd B' + M B'' (pinocchio's RNEA derivatives)."""
+    J = coefs.shape[1]
+    n, k = space.n_coef, space.degree
+    uniq, inv = np.unique(times, return_inverse=True)
+    spline = basis.spline(coefs)
+    q, qd, qdd = spline(uniq), spline(uniq, nu=1), spline(uniq, nu=2)
+    first, (b0, b1, b2) = _local_basis(space, uniq)
+    data = model.createData()
+    tau = np.empty((len(uniq), J))
+    dq, dv, da = (np.empty((len(uniq), J, J)) for _ in range(3))
+    for i in range(len(uniq)):
+        d_q, d_v, d_a = pin.computeRNEADerivatives(model, data, q[i], qd[i], qdd[i])
+        dq[i], dv[i], da[i] = d_q, d_v, d_a
+        tau[i] = data.tau
+    if not np.any(np.tril(da[0], -1)) and J > 1:  # pinocchio versions that fill only M's upper half
+        da = np.triu(da) + np.transpose(np.triu(da, 1), (0, 2, 1))
+    m, j = inv, np.asarray(joints)
+    scale = 1.0 / tau_max[j]
+    vals = (
+        dq[m, j][:, :, None] * b0[m][:, None, :]
+        + dv[m, j][:, :, None] * b1[m][:, None, :]
+        + da[m, j][:, :, None] * b2[m][:, None, :]
+    ) * scale[:, None, None]
+    cols = np.arange(J)[None, :, None] * n + first[m][:, None, None] + np.arange(k + 1)[None, None, :]
+    rows = np.repeat(np.arange(len(times)), J * (k + 1))
+    keep = vals.ravel() != 0.0  # joints on other branches do not move tau_j
+    G = sp.csr_matrix((vals.ravel()[keep], (rows[keep], cols.ravel()[keep])), shape=(len(times), n * J))
+    return Linear(tau[m, j] * scale, G)
+
+
+def _excess(ratio: np.ndarray, bound: float) -> float:
+    return float(np.sum(np.maximum(np.abs(ratio) - bound, 0.0)))
+
+
+def gravity_certificate(problem: Problem) -> None:
+    """Raise Infeasible when gravity alone exceeds a torque limit at a rest posture every
+    trajectory must hold (q_start / q_end with qd = qdd = 0)."""
+    lim, model = problem.limits, problem.model
+    for label, q in (("q_start", problem.q_start), ("q_end", problem.q_end)):
+        g = pin.computeGeneralizedGravity(model, model.createData(), np.asarray(q, dtype=float))
+        if np.any(np.abs(g) > lim.tau_max):
+            j = int(np.argmax(np.abs(g) / lim.tau_max))
+            raise Infeasible(
+                f"{problem.joint_names[j]}: gravity alone needs {abs(g[j]):.3g} N·m > {lim.tau_max[j]:g} N·m "
+                f"at the rest posture {label}, which every trajectory must hold"
+            )
+
+
+def limit_torque(
+    problem: Problem, basis: SplineBasis, prev: np.ndarray, config: Config
+) -> tuple[np.ndarray, StageReport]:
+    """Closest curve to `prev` with |tau| <= (1 - margin) tau+ on the check grid: a sequential QP.
+
+    Each iteration linearises tau/tau+ at the rows (time, joint) that can bind: every breakpoint
+    and every grid-local peak whose ratio is at least `active_fraction`, plus every peak that was
+    ever over the bound. Excess is elastic (slacks priced at `slack_weight`), so each QP is
+    feasible; a step is accepted when it lowers the l1 merit (objective + slack_weight x excess
+    over the whole grid) by a tenth of what the QP predicted, else the damping grows tenfold.
+    """
+    start = time.perf_counter()
+    model, lim = problem.model, problem.limits
+    if config.rest_ends:
+        gravity_certificate(problem)
+    J = prev.shape[1]
+    step_frames = max(1, int(round(config.torque_knot_spacing_s * problem.fps)))
+    space = basis.coarser(step_frames) if step_frames > 1 else basis
+    n = space.n_coef
+    nx = n * J
+    bound = 1.0 - config.margin
+    tgt = target(basis, prev, problem.times, config.smooth_weight)
+    grid = check_times(basis, config.check_rate_hz)
+    at_bp = np.zeros(len(grid), dtype=bool)
+    at_bp[np.searchsorted(grid, basis.breakpoints)] = True
+    pos_times = np.unique(np.concatenate([problem.times, basis.breakpoints]))
+    pos_B = space.design(pos_times, 0)
+    kron_pos = sp.kron(sp.identity(J), pos_B) if config.keep_position_limits else None
+    rho, lam = config.slack_weight, config.damping
+    coefs = np.array(prev, dtype=float)
+    ever = np.zeros((len(grid), J), dtype=bool)  # peaks once over the bound stay rows
+
+    def assess(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """|tau|/tau+ on the grid, its local peaks in time, the summed excess, the max."""
+        spline = basis.spline(c)
+        ratio = np.abs(torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max)
+        padded = np.pad(ratio, ((1, 1), (0, 0)), constant_values=-1.0)
+        peaks = (ratio >= padded[:-2]) & (ratio >= padded[2:])
+        return ratio, peaks, _excess(ratio, bound), float(ratio.max())
+
+    ratio, peaks, excess, peak = assess(coefs)
+    merit = objective(basis, coefs, tgt) + rho * excess
+    iterations, converged, message, max_rows = 0, False, "", 0
+    eye = sp.identity(n, format="csc")
+    while iterations < config.max_iterations:
+        iterations += 1
+        ever |= peaks & (ratio > bound)
+        rows = ever | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
+        g_idx, j_idx = np.nonzero(rows)
+        lin = linearise(model, basis, coefs, space, grid[g_idx], j_idx, lim.tau_max)
+        R = len(g_idx)
+        max_rows = max(max_rows, R)
+        # unknowns: [x (correction, joint-major), s (R slacks >= 0)]
+        H, g = _quadratic(space, basis, coefs, tgt)
+        P = sp.block_diag([sp.kron(sp.identity(J), H + 2.0 * lam * eye), sp.csc_matrix((R, R))], format="csc")
+        c = np.concatenate([g.T.ravel(), np.full(R, rho)])
+        Gs = sp.hstack([lin.G, sp.csr_matrix((R, R))])
+        I_s = sp.hstack([sp.csr_matrix((R, nx)), sp.identity(R)])
+        blocks = [Gs - I_s, Gs + I_s, I_s]
+        lo = [np.full(R, -np.inf), -bound - lin.ratio, np.zeros(R)]
+        hi = [bound - lin.ratio, np.full(R, np.inf), np.full(R, np.inf)]
+        if kron_pos is not None:
+            qpos = (basis.design(pos_times) @ coefs).T.ravel()
+            blocks.append(sp.hstack([kron_pos, sp.csr_matrix((kron_pos.shape[0], R))]))
+            lo.append(np.repeat(lim.q_min, len(pos_times)) - qpos)
+            hi.append(np.repeat(lim.q_max, len(pos_times)) - qpos)
+        A_eq = b_eq = None
+        if config.rest_ends:
+            E, e = _ends(space, basis, coefs, problem)
+            A_eq = sp.hstack([sp.kron(sp.identity(J), E), sp.csr_matrix((J * E.shape[0], R))])
+            b_eq = e.T.ravel()
+        sol = solve_qp(P, c, A_eq=A_eq, b_eq=b_eq, A_in=sp.vstack(blocks), lo=np.concatenate(lo), hi=np.concatenate(hi))
+        if os.environ.get("MIMICBENCH_SEQUENTIAL_DUMP") == str(iterations):
+            import pickle
+
+            with open(os.environ["MIMICBENCH_SEQUENTIAL_DUMP_TO"], "wb") as f:
+                pickle.dump((P, c, A_eq, b_eq, sp.vstack(blocks), np.concatenate(lo), np.concatenate(hi)), f)
+        if sol.status not in ("solved", "almost_solved"):
+            lam *= 10.0
+            message = f"torque QP {sol.status}"
+            if lam > 1e8:
+                break
+            continue
+        message = ""
+        x = sol.x[:nx]
+        trial = coefs + basis.refit(space, x.reshape(J, n).T)
+        predicted = merit - (objective(basis, trial, tgt) + rho * _excess(lin.ratio + lin.G @ x, bound))
+        t_ratio, t_peaks, t_excess, t_peak = assess(trial)
+        trial_merit = objective(basis, trial, tgt) + rho * t_excess
+        small = float(np.max(np.abs(x))) < config.step_tol or predicted <= config.objective_tol * merit
+        accept = trial_merit <= merit - 0.1 * max(predicted, 0.0) or small
+        if _DEBUG:
+            print(
+                f"  torque it {iterations}: rows {R}, damping {lam:.0e}, merit {merit:.6g} -> {trial_merit:.6g} "
+                f"(predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| {np.max(np.abs(x)):.1e}, "
+                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {'accepted' if accept else 'rejected'}"
+            )
+        if accept:
+            coefs, merit, ratio, peaks, excess, peak = trial, trial_merit, t_ratio, t_peaks, t_excess, t_peak
+            lam = max(lam / 10.0, 1e-9)
+            if small and peak <= bound + 1e-4:
+                converged = True
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e8:
+                message = "no step lowers the merit function any more"
+                break
+    if not converged and not message:
+        message = f"torque SQP stopped after {iterations} iterations (peak ratio {peak:.3f})"
+    rep = report(
+        "torque",
+        problem,
+        basis,
+        coefs,
+        config,
+        converged=converged,
+        iterations=iterations,
+        time_s=time.perf_counter() - start,
+        message=message
+        or f"SQP converged in {iterations} iterations ({max_rows} torque rows at most, "
+        f"correction knots every {step_frames} frame(s))",
+    )
+    return coefs, rep
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage 1 and the method
+
+
+def kinematic_stage(problem: Problem, config: Config) -> tuple[SplineBasis, np.ndarray, StageReport]:
+    """Eq. (1) per frame under position limits (bench.ik), warm started from the previous frame;
+    first/last frame = q_start/q_end; joined by bench.ik.box_spline (stays within the limits)."""
+    start = time.perf_counter()
+    lim = problem.limits
+    sigma = problem.sigma if config.sigma is None else config.sigma
+    solver = FrameSolver(problem.model, problem.keypoint_frames, lim.q_min, lim.q_max, sigma, config.ik_damping)
+    q = np.empty((problem.n_frames, problem.n_joints))
+    q_prev = np.asarray(problem.q_start, dtype=float)
+    iterations = at_cap = 0
+    for n in range(problem.n_frames):
+        res = solver.solve(problem.q_ref[n], problem.keypoints_ref[n], q_prev, config.ik_max_iterations, config.ik_tol)
+        iterations += res.iterations
+        at_cap += res.iterations >= config.ik_max_iterations
+        q[n] = q_prev = res.q
+    q[0] = np.clip(problem.q_start, lim.q_min, lim.q_max)
+    q[-1] = np.clip(problem.q_end, lim.q_min, lim.q_max)
+    spline = box_spline(problem.times, q, lim.q_min, lim.q_max)
+    basis = SplineBasis(knots=np.asarray(spline.t, dtype=float), degree=int(spline.k))
+    coefs = np.asarray(spline.c, dtype=float)
+    rep = report(
+        "kinematic",
+        problem,
+        basis,
+        coefs,
+        config,
+        converged=True,
+        iterations=iterations,
+        time_s=time.perf_counter() - start,
+        message=f"{problem.n_frames} frames, {at_cap} at the Gauss-Newton cap",
+    )
+    return basis, coefs, rep
+
+
+STAGE_FUNCTIONS = {"velocity": limit_velocity, "torque": limit_torque}
+
+
+def run_stages(
+    problem: Problem, basis: SplineBasis, coefs: np.ndarray, config: Config, reports: list[StageReport]
+) -> tuple[np.ndarray, str, str]:
+    """Stages 2 and 3 in `config.order` from `coefs`; appends their reports. -> coefs, status, message."""
+    status, message = "ok", ""
+    for stage in config.order.split(","):
+        try:
+            coefs, rep = STAGE_FUNCTIONS[stage](problem, basis, coefs, config)
+        except Infeasible as exc:
+            return coefs, "infeasible", f"{stage} stage: {exc}"
+        reports.append(rep)
+        if status == "ok" and not (rep.converged and rep.constraint_met):
+            status, message = "not_converged", f"{stage} stage: {rep.message or 'its own limit is not met'}"
+    return coefs, status, message
+
+
+def re_violations(reports: list[StageReport], tolerance: float = 1e-6) -> list[str]:
+    """Which limit a later stage broke again after the stage that imposed it had met it."""
+    field = {"velocity": "max_velocity_ratio", "torque": "max_torque_ratio"}
+    out = []
+    for i, rep in enumerate(reports):
+        if not rep.constraint_met:
+            continue
+        for later in reports[i + 1 :]:
+            if rep.stage == "kinematic":
+                value, broken = later.max_position_violation_rad, later.max_position_violation_rad > 1e-6
+                text = f"{value:.4f} rad"
+            else:
+                value = getattr(later, field[rep.stage])
+                broken, text = value > 1.0 + tolerance, f"{value:.3f}x"
+            if broken:
+                name = "position" if rep.stage == "kinematic" else rep.stage
+                out.append(f"{name} limit broken again by the {later.stage} stage ({text})")
+                break
+    return out
+
+
+def retarget(problem: Problem, config: Config) -> MethodResult:
+    start = time.perf_counter()
+    if config.order not in ("velocity,torque", "torque,velocity"):
+        from bench.errors import BadInput
+
+        raise BadInput(f"sequential: order must be velocity,torque or torque,velocity, not {config.order!r}")
+    basis, coefs, rep1 = kinematic_stage(problem, config)
+    reports = [rep1]
+    coefs, status, message = run_stages(problem, basis, coefs, config, reports)
+    motion = Motion(
+        joint_names=problem.joint_names,
+        spline=basis.spline(coefs),
+        interpolation=(
+            "cubic B-spline, a knot at every frame (C2): the very curve the sequential stages "
+            f"({config.order}) constrained"
+        ),
+        frame_times=np.asarray(problem.times, dtype=float),
+        robot=problem.robot,
+        method=METHOD.name,
+        clip=problem.clip,
+        meta={"config": config_dict(config)},
+    )
+    log: dict[str, Any] = {
+        "order": config.order,
+        "stages": [r._asdict() for r in reports],
+        "re_violated": re_violations(reports, config.tolerance),
+    }
+    return MethodResult(
+        status=status,
+        motion=motion,
+        iterations=sum(r.iterations for r in reports),
+        solve_time_s=time.perf_counter() - start,
+        message=message,
+        log=log,
+    )
+
+
+class Sequential:
+    name = "sequential"
+    description = "Ruchanurucks-style: kinematics, then velocity limits, then torque limits, one stage at a time"
+    tags = ("baseline", "sequential", "physical")
+    Config = Config
+
+    def retarget(self, problem: Problem, config: Config) -> MethodResult:
+        return retarget(problem, config)
+
+
+METHOD = Sequential()
