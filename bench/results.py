@@ -32,7 +32,9 @@ TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at
 
 def is_timing(column: str) -> bool:
     """Columns that measure the machine, not the motion (left out of determinism checks)."""
-    return column in TIMING_COLUMNS or column.endswith(("wall_time_s", "_time_s_wall", "real_time_factor"))
+    if column in TIMING_COLUMNS or column.endswith(("real_time_factor", "_build_s")):
+        return True
+    return "wall" in column  # wall_time_s, rollout_wall_time_s, log_wall_time_s, ...
 
 
 def write_atomic(path: Path, data: bytes) -> Path:

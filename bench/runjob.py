@@ -13,7 +13,6 @@ worker, so the three methods of one clip x robot read the clip once when they la
 from __future__ import annotations
 
 import functools
-import inspect
 import json
 import math
 import os
@@ -41,14 +40,40 @@ def _human(clip_path: str, asf: str | None):
     return load_clip(Path(clip_path), asf=asf)
 
 
+_problems: dict[tuple, Any] = {}
+
+
+def _cached_problem(human, robot, sigma=None, **kwargs):
+    """bench.reference.build_problem, memoised per worker for the clip x robot it last ran (the
+    reference costs seconds on a long clip; the three methods of a clip x robot share it)."""
+    from bench.reference import build_problem
+
+    key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
+    if key not in _problems:
+        _problems.clear()  # one clip x robot at a time: the scheduler keeps them together
+        args = {} if sigma is None else {"sigma": sigma}
+        problem = build_problem(human, robot, **args, **kwargs)
+        for value in vars(problem).values():  # shared by several runs: no method may edit it
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+        _problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
+    return _problems[key][1]
+
+
+@functools.cache
+def _install_caches() -> None:
+    """Route the pipeline's clip reading and reference building through the worker's caches."""
+    from bench import pipeline
+
+    pipeline.load_clip = lambda path, asf=None: _human(str(path), None if asf is None else str(asf))
+    pipeline.build_problem = _cached_problem
+
+
 def _method(job: Job) -> dict[str, Any]:
     from bench import pipeline
 
-    kwargs: dict[str, Any] = {"overrides": [f"{k}={_setting_text(v)}" for k, v in job.overrides], "asf": job.asf}
-    params = inspect.signature(pipeline.retarget_clip).parameters
-    if "human" in params:  # reuse the clip read by an earlier run on this worker
-        kwargs["human"] = _human(job.clip_path, job.asf)
-    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, **kwargs)
+    _install_caches()
+    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf)
     row = flatten_record(rt.record)
     motion = rt.result.motion
     if motion is None:
@@ -56,7 +81,9 @@ def _method(job: Job) -> dict[str, Any]:
         row["error"] = row.get("error") or "the method returned no motion"
         return row
     out = Path(job.out_dir)
-    row["motion_path"] = _save_motion(out, job, motion, rt.problem.model, getattr(rt.problem, "q_ref", None))
+    rel = Path("motions") / f"{job.stem}.npz"
+    pipeline.write_motion(out / rel, rt)
+    row["motion_path"] = rel.as_posix()
     row.update(_replay(job, rt.robot, motion, rt.human))
     return row
 
@@ -101,7 +128,7 @@ def _external(job: Job) -> dict[str, Any]:
     row["import_interpolation"] = imported.interpolation
     row["import_ignored_joints"] = ",".join(imported.ignored_joints)
     row["import_held_joints"] = ",".join(getattr(imported, "held_joints", ()))
-    row["import_time_s"] = time.perf_counter() - t0
+    row["import_wall_time_s"] = time.perf_counter() - t0
     out = Path(job.out_dir)
     row["motion_path"] = _save_motion(out, job, motion, robot.upper_model, None)
     row.update(_replay(job, robot, motion, human))
@@ -141,14 +168,6 @@ def _cell(value: Any) -> Any:
     from bench.commands import to_jsonable
 
     return json.dumps(to_jsonable(value))
-
-
-def _setting_text(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple, dict)):
-        return json.dumps(value)
-    return str(value)
 
 
 def _save_motion(out: Path, job: Job, motion, model, reference_q) -> str:

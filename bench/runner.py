@@ -355,6 +355,18 @@ def schedule(jobs: Iterable[Job]) -> list[Job]:
     return sorted(order, key=lambda j: -size[j.clip_path])
 
 
+def pick_next(pending: list[Job], last: tuple[str, str] | None, taken: set) -> int:
+    """Index of the job an idle worker runs next: one of the clip x robot it ran last (its clip
+    and problem are cached), else the first of a clip x robot no busy worker is on, else the first."""
+    for i, j in enumerate(pending):
+        if (j.clip_path, j.robot) == last:
+            return i
+    for i, j in enumerate(pending):
+        if (j.clip_path, j.robot) not in taken:
+            return i
+    return 0
+
+
 def _worker_main(conn, execute: Execute) -> None:
     """A local worker: run jobs from `conn` until told to stop or the parent goes away."""
     _die_with_parent()
@@ -439,8 +451,8 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
                         break
                     idle = _Worker(ctx, execute)
                     pool.append(idle)
-                pick = next((i for i, j in enumerate(pending) if (j.clip_path, j.robot) == idle.last_clip), 0)
-                idle.give(pending.pop(pick))
+                taken = {w.last_clip for w in pool if w is not idle and w.job is not None}
+                idle.give(pending.pop(pick_next(pending, idle.last_clip, taken)))
             busy = [w for w in pool if w.job is not None]
             now = time.monotonic()
             wait_s = min([w.started + w.job.timeout_s - now for w in busy] + [1.0])

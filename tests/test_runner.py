@@ -128,3 +128,15 @@ def test_schedule_runs_long_clips_first(tmp_path, fake_method):
         "x" * 10_000
     )
     assert runner.schedule(jobs)[0].clip == "long"
+
+
+def test_workers_keep_their_clip_and_robot(tmp_path, fake_method):
+    jobs = _jobs(tmp_path, ["a", "b"], methods='[methods.fake]\n[methods.fake2]\nmethod = "fake"\ngain = 2.0')
+    assert [(j.clip, j.label) for j in jobs] == [("a", "fake"), ("a", "fake2"), ("b", "fake"), ("b", "fake2")]
+    a = (jobs[0].clip_path, "g1")
+    pending = jobs[1:]  # a worker took (a, fake)
+    # that worker gets clip a again (its clip and problem are cached) ...
+    assert pending[runner.pick_next(pending, a, set())].clip == "a"
+    # ... and a second worker starts on clip b rather than building clip a's problem too
+    assert pending[runner.pick_next(pending, None, {a})].clip == "b"
+    assert runner.pick_next(pending[:1], None, {a}) == 0

@@ -1,0 +1,90 @@
+"""Regenerate results/README.md: the default suite's comparison table on the public clips.
+
+    python benchmarks/reference_results.py [--clips DIR] [--out runs/reference] [--workers N]
+
+Runs `mimicbench run` (resuming into --out, so an interrupted regeneration goes on where it
+stopped; give a fresh --out to redo everything), then writes results/README.md with the machine,
+the date, the command and the tables (by method overall and per robot, by robot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default=os.environ.get("MIMICBENCH_CLIPS", str(REPO.parent / "shared" / "clips")))
+    ap.add_argument("--out", default=str(REPO / "runs" / "reference"))
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--readme", default=str(REPO / "results" / "README.md"))
+    args = ap.parse_args()
+    cmd = ["mimicbench", "run", "--suite", "default", "--clips", args.clips, "--out", args.out]
+    if args.workers:
+        cmd += ["--workers", str(args.workers)]
+    t0 = time.monotonic()
+    res = subprocess.run(cmd)
+    if res.returncode != 0:
+        return res.returncode
+    wall = time.monotonic() - t0
+
+    from bench.compare import compare_table, format_table
+    from bench.results import read_table
+
+    table = read_table(Path(args.out))
+    meta = json.loads((Path(args.out) / "meta.json").read_text())
+    m, v, git = meta["machine"], meta["versions"], meta["git"]
+    counts = table["status"].value_counts().to_dict()
+    lines = [
+        "# Reference results: the default suite on the public clips",
+        "",
+        f"- date: {time.strftime('%Y-%m-%d', time.gmtime())} (UTC)",
+        f"- machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['system']}, Python {m['python']}",
+        f"- code: mimicbench {v.get('mimicbench')} ({meta['code_version']}), git {git.get('commit')}"
+        + (" with uncommitted changes" if git.get("dirty") else ""),
+        f"- versions: mujoco {v.get('mujoco')}, pin {v.get('pin')}, clarabel {v.get('clarabel')}, "
+        f"example-robot-data {v.get('example-robot-data')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}",
+        f"- clips: the {table['clip'].nunique()} clips of `../shared/clips` (see its PROVENANCE.md); "
+        f"robots {', '.join(dict.fromkeys(table['robot']))}; {len(table)} runs: "
+        + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("ok", "not_converged", "infeasible", "failed")),
+        f"- wall time of this regeneration: {wall:.0f} s with {meta['workers']} workers "
+        f"({meta.get('already_done', 0)} runs were already done in the run directory)",
+        "",
+        "Regenerate with `python benchmarks/reference_results.py --out FRESH_DIR` "
+        "(it runs `mimicbench run --suite default --clips ../shared/clips --out FRESH_DIR`, then writes this "
+        "file). Columns: plan-check torque and velocity ratios (max |value| / limit, > 1 breaks a limit), "
+        "the replay's worst signed ZMP margin (mm, + inside the support polygon), fall rate, tracking RMSE "
+        "(simulated vs planned joints), fidelity (plan vs human reference), time stretch (motion / clip "
+        "duration), solve time; each cell median / worst.",
+        "",
+        "## By method, all robots",
+        "",
+        format_table(compare_table(table, "method"), "method", "md"),
+        "",
+    ]
+    for robot in dict.fromkeys(table["robot"]):
+        part = table[table["robot"] == robot]
+        lines += [f"## By method, {robot}", "", format_table(compare_table(part, "method"), "method", "md"), ""]
+    lines += ["## By robot", "", format_table(compare_table(table, "robot"), "robot", "md"), ""]
+    bad = table[table["status"] == "failed"]
+    if len(bad):
+        lines += ["## Failed runs", ""]
+        lines += [f"- {r.clip} / {r.robot} / {r.method}: {r.error}" for r in bad.itertuples()]
+        lines.append("")
+    readme = Path(args.readme)
+    readme.parent.mkdir(parents=True, exist_ok=True)
+    readme.write_text("\n".join(lines))
+    print(f"reference_results: wrote {readme} ({len(table)} runs, {wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""The real pipeline on a small suite: a short real clip on g1, kinematic beside GMR's output for
+it (an `external` entry). Local run, a second local run (determinism), a Ray run (same rows)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bench.cli import main
+from bench.paths import REPO_ROOT
+from bench.results import is_timing
+
+CLIP = "bandai2_wave_right_hand_normal_001"  # 6 s at 30 fps, the shortest public clip
+PEERS = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+
+
+def _have_pipeline() -> bool:
+    try:
+        import bench.pipeline  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def suite(clips_dir, tmp_path_factory) -> Path:
+    if not (PEERS / f"{CLIP}.pkl").is_file():
+        pytest.skip("the shared GMR outputs are not here")
+    path = tmp_path_factory.mktemp("suite") / "small.toml"
+    path.write_text(
+        f'clips = ["{clips_dir / (CLIP + ".bvh")}"]\nrobots = ["g1"]\ntimeout_s = 300\n'
+        f'[methods.kinematic]\n[replay]\nhold_s = 0.5\n[[external]]\nlabel = "gmr"\nfolder = "{PEERS}"\n'
+    )
+    return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _stable_code_version():
+    # helpers edit the tree while tests run: pin the code part of the run keys for this module
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MIMICBENCH_CODE_VERSION", "e2e-test")
+        yield
+
+
+def _run(suite: Path, out: Path, *extra: str) -> pd.DataFrame:
+    assert main(["run", "--suite", str(suite), "--out", str(out), "--workers", "2", *extra]) == 0
+    return pd.read_parquet(out / "runs.parquet")
+
+
+@pytest.fixture(scope="module")
+def first(suite, tmp_path_factory) -> tuple[Path, pd.DataFrame]:
+    out = tmp_path_factory.mktemp("first")
+    return out, _run(suite, out)
+
+
+def _metrics(df: pd.DataFrame) -> list[dict]:
+    keep = [c for c in df.columns if not is_timing(c)]
+    rows = df[keep].sort_values(["clip", "robot", "method"]).to_dict("records")
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+
+
+def test_small_suite_rows_files_and_table(first, capsys):
+    out, df = first
+    assert sorted(df["method"]) == ["gmr", "kinematic"] and set(df["clip"]) == {CLIP}
+    gmr = df[df["method"] == "gmr"].iloc[0]
+    assert gmr["status"] == "ok", gmr["error"]
+    if _have_pipeline():
+        kin = df[df["method"] == "kinematic"].iloc[0]
+        assert kin["status"] in ("ok", "infeasible", "not_converged"), kin["error"]
+    for _, row in df[df["status"] != "failed"].iterrows():
+        assert row["plan_max_torque_ratio"] > 0 and row["sim_sim_time_s"] > 0
+        assert isinstance(row["sim_fell"], bool | type(pd.NA)) or row["sim_fell"] in (True, False)
+        for col in ("motion_path", "rrd_path", "series_path"):
+            assert (out / row[col]).is_file(), col
+        assert 0.9 < row["time_stretch"] < 1.1  # GMR and kinematic keep the clip's timing
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["suite"]["external"][0]["label"] == "gmr" and meta["machine"]["cores"] >= 1
+    assert meta["versions"]["mujoco"] and "commit" in meta["git"]
+    summary = (out / "summary.md").read_text()
+    assert "| gmr | 1 |" in summary and (out / "plots" / "torque_ratio_by_method.png").is_file()
+    capsys.readouterr()
+    assert main(["compare", str(out), "--format", "json"]) == 0
+    groups = json.loads(capsys.readouterr().out)["groups"]
+    assert [g["method"] for g in groups] == ["kinematic", "gmr"]  # the label beside the built-in method
+
+
+def _differences(a: list[dict], b: list[dict]) -> list[str]:
+    return [
+        f"{ra['method']}.{k}: {ra.get(k)!r} != {rb.get(k)!r}"
+        for ra, rb in zip(a, b, strict=True)
+        for k in sorted(set(ra) | set(rb))
+        if ra.get(k) != rb.get(k)
+    ]
+
+
+def test_same_suite_twice_gives_identical_metrics(first, suite, tmp_path):
+    _, df = first
+    again = _run(suite, tmp_path / "again")
+    assert len(again) == len(df)
+    assert _differences(_metrics(again), _metrics(df)) == []
+
+
+def test_ray_backend_gives_the_same_rows(first, suite, tmp_path):
+    pytest.importorskip("ray")
+    _, df = first
+    ray_df = _run(suite, tmp_path / "ray", "--backend", "ray")
+    assert len(ray_df) == len(df)
+    assert _differences(_metrics(ray_df), _metrics(df)) == []
