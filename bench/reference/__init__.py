@@ -75,7 +75,8 @@ def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None
     for task in tasks:
         in_chain[task.idx] = True
     q_init[~in_chain] = rest[~in_chain]  # joints no human bone drives stay at rest
-    return solve_joints(robot.upper_model, tasks, rel, q_t, q_init=q_init)
+    lim = robot.limits
+    return solve_joints(robot.upper_model, tasks, rel, q_t, q_init=q_init, q_min=lim.q_min, q_max=lim.q_max)
 
 
 def reference_keypoints(

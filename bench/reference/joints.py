@@ -42,6 +42,7 @@ class JointSolution(NamedTuple):
     q: np.ndarray  # [T, J]
     residual_rad: np.ndarray  # [T] RMS orientation error over the bones
     iterations: int
+    branch_switches: int = 0  # frames where a chain moved to another IK branch (limits)
 
 
 def effective_parent(bone: str, bound: set[str]) -> str | None:
@@ -80,44 +81,111 @@ def solve_joints(
     rel: dict[str, np.ndarray],
     q_tpose: np.ndarray,
     q_init: np.ndarray | None = None,
+    q_min: np.ndarray | None = None,
+    q_max: np.ndarray | None = None,
     damping: float = 1e-4,
     prior: float = 1e-5,
     max_iterations: int = 5,
     first_iterations: int = 200,
     tol: float = 1e-5,
+    switch_margin: float = 0.05,
+    cooldown: int = 8,
+    smooth: float = 3e-3,
 ) -> JointSolution:
-    """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init."""
+    """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init.
+
+    Each frame minimises w |orientation error|^2 + `smooth` |q - q_prev|^2 (+ `prior` |q - q_T|^2):
+    the smoothness term costs ~smooth/sigma^2 of a frame's motion where the chain's Jacobian has
+    singular value sigma ~ 1 (1e-4 rad at 120 fps), and stops the spin of aligned axes near a
+    singular posture (a hanging arm on a ZXZ shoulder, a straight elbow), where sigma -> 0.
+
+    With limits given, a chain whose solution leaves them by more than `switch_margin` rad is
+    also solved from other starts (each joint shifted by 2 pi towards its range -- the same
+    rotation --, the warm start clipped into the limits, the T-pose), and the candidate with the
+    least squared orientation error + squared limit excess is kept when it beats the tracked one
+    by `switch_margin`^2 (a chain whose search found nothing better waits `cooldown` frames
+    before searching again): of the IK branches that fit the human about as well (a ZXZ shoulder
+    reaches every arm direction twice) the reference takes the one the robot can reach. A switch
+    is a jump in q_c, which is what the robot would have to do anyway.
+    """
     data = model.createData()
     T = len(next(iter(rel.values())))
     q = (q_tpose if q_init is None else q_init).astype(float).copy()
     out = np.empty((T, model.nq))
     residual = np.empty(T)
     total = 0
+    limited = q_min is not None and q_max is not None
+    switches = 0
+    next_try = [0] * len(tasks)  # after a failed search, a chain waits `cooldown` frames
     for t in range(T):
         sq = 0.0
-        for chain in tasks:
+        for c, chain in enumerate(tasks):
             idx = chain.idx
-            n = len(idx)
             limit = first_iterations if t == 0 else max_iterations
-            for _ in range(limit):
-                total += 1
-                pin.computeJointJacobians(model, data, q)
-                r, J = _residual(model, data, chain, rel, t)
-                H = J.T @ J + (damping + prior) * np.eye(n)
-                g = J.T @ r + prior * (q[idx] - q_tpose[idx])
-                dq = -np.linalg.solve(H, g)
-                step = np.max(np.abs(dq))
-                if step > 0.5:
-                    dq *= 0.5 / step
-                q[idx] += dq
-                if step < tol:
-                    break
-            pin.computeJointJacobians(model, data, q)
-            r, _ = _residual(model, data, chain, rel, t, jacobian=False)
-            sq += float(r @ r)
+            q, r2, its = _lm(model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0)
+            total += its
+            if limited:
+                lo, hi = q_min[idx], q_max[idx]
+                excess = _excess(q[idx], lo, hi)
+                if np.max(excess) > switch_margin and t >= next_try[c]:
+                    best = (r2 + float(excess @ excess), q, r2)
+                    for start in _starts(q, idx, lo, hi, q_tpose):
+                        qc, r2c, its = _lm(model, data, chain, rel, t, start, q_tpose, 30, damping, prior, tol)
+                        total += its
+                        ex = _excess(qc[idx], lo, hi)
+                        score = r2c + float(ex @ ex)
+                        if score < best[0] - switch_margin**2:
+                            best = (score, qc, r2c)
+                    if best[1] is not q:
+                        switches += 1
+                    else:
+                        next_try[c] = t + cooldown
+                    q, r2 = best[1], best[2]
+            sq += r2
         out[t] = q
         residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
-    return JointSolution(out, residual, total)
+    return JointSolution(out, residual, total, switches)
+
+
+def _excess(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.maximum(q - hi, lo - q).clip(min=0.0)
+
+
+def _starts(q: np.ndarray, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray, q_tpose: np.ndarray):
+    wrapped = q.copy()
+    mid = 0.5 * (lo + hi)
+    wrapped[idx] = q[idx] - 2 * np.pi * np.round((q[idx] - mid) / (2 * np.pi))
+    clipped = q.copy()
+    clipped[idx] = np.clip(q[idx], lo, hi)
+    tpose = q.copy()
+    tpose[idx] = q_tpose[idx]
+    return wrapped, clipped, tpose
+
+
+def _lm(model, data, chain: ChainTask, rel, t: int, q0, q_tpose, iterations, damping, prior, tol, smooth=0.0):
+    """Levenberg-Marquardt on one chain from q0 (+ smooth |q - q0|^2); returns (q, squared
+    orientation residual, iterations)."""
+    q = q0.copy()
+    anchor = q0[chain.idx].copy()
+    idx = chain.idx
+    eye = np.eye(len(idx))
+    its = 0
+    for _ in range(iterations):
+        its += 1
+        pin.computeJointJacobians(model, data, q)
+        r, J = _residual(model, data, chain, rel, t)
+        H = J.T @ J + (damping + prior + smooth) * eye
+        g = J.T @ r + prior * (q[idx] - q_tpose[idx]) + smooth * (q[idx] - anchor)
+        dq = -np.linalg.solve(H, g)
+        step = np.max(np.abs(dq))
+        if step > 0.5:
+            dq *= 0.5 / step
+        q[idx] += dq
+        if step < tol:
+            break
+    pin.forwardKinematics(model, data, q)
+    r, _ = _residual(model, data, chain, rel, t, jacobian=False)
+    return q, float(r @ r), its
 
 
 def _residual(model, data, chain: ChainTask, rel, t: int, jacobian: bool = True):
@@ -134,7 +202,11 @@ def _residual(model, data, chain: ChainTask, rel, t: int, jacobian: bool = True)
         w = np.sqrt(b.weight)
         rs.append(w * e)
         if jacobian:
+            # E = M^T Rp^T Rb: its body-frame rate is w_b - Rb^T Rp w_p (the parent may be in the chain)
             Jf = pin.getFrameJacobian(model, data, b.frame, pin.LOCAL)[3:, chain.idx]
+            if b.parent_frame >= 0:
+                Jp = pin.getFrameJacobian(model, data, b.parent_frame, pin.LOCAL)[3:, chain.idx]
+                Jf = Jf - Rb.T @ Rp @ Jp
             Js.append(w * (pin.Jlog3(E) @ Jf))
     r = np.concatenate(rs)
     return (r, np.vstack(Js)) if jacobian else (r, None)
