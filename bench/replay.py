@@ -297,6 +297,8 @@ class ReplaySeries(NamedTuple):
     zmp_xy: np.ndarray  # [T, 2]
     zmp_margin_m: np.ndarray  # [T]
     qpos: np.ndarray  # [T, nq] the whole MuJoCo state, for the 3-D log
+    qvel: np.ndarray  # [T, nv]
+    ctrl: np.ndarray  # [T, nu] the open-loop controls
     corners_xy: np.ndarray  # [T, F, C, 2]
     foot_contact: np.ndarray  # [T, F] bool
     settle_s: float
@@ -384,6 +386,8 @@ def score(
         zmp_xy=zmp,
         zmp_margin_m=margin,
         qpos=tr.qpos,
+        qvel=tr.qvel,
+        ctrl=tr.ctrl,
         corners_xy=tr.corners[..., :2],
         foot_contact=feet,
         settle_s=settle_steps * rm.dt,
@@ -441,19 +445,8 @@ def robot_layout(robot: Any) -> SimLayout:
 
 
 def robot_spec(robot: Any) -> mujoco.MjSpec:
-    """The robot's MjSpec before compilation (the replay adds its sensors to it)."""
-    from bench.robots import mjcf
-
-    if hasattr(mjcf, "build_spec"):
-        return mjcf.build_spec(robot)
-    # the same spec `mjcf.build` compiled: its URDF text and the exclusions its model holds
-    xml, _ = mjcf.urdf_for_mujoco(robot)
-    m = robot.mj_model()
-    names = []
-    for k in range(m.nexclude):
-        sig = int(m.exclude_signature[k])
-        names.append(tuple(sorted((m.body(sig >> 16).name, m.body(sig & 0xFFFF).name))))
-    return mjcf._spec(robot, xml, exclude=tuple(sorted(set(names))))
+    """The robot's MjSpec before compilation (a fresh copy: the replay adds its sensors to it)."""
+    return robot.mj_spec()
 
 
 _MODELS: dict[tuple[str, int], ReplayModel] = {}
@@ -503,15 +496,19 @@ def replay(
     settle_s: float = 1.0,
     hold_s: float = 1.0,
     hand_rate_hz: float = 100.0,
+    qvel0: np.ndarray | None = None,
+    model: ReplayModel | None = None,
 ) -> ReplayResult:
     """Replay `motion` (joints: the robot's upper body, any order) on `robot` and score it.
 
     The motion's start posture is held `settle_s` before it plays and its end posture `hold_s`
     after. `human` (a HumanMotion) is drawn beside the robot in the rerun log at `rrd_path`.
     Hand error is sampled at `hand_rate_hz` (pinocchio FK of the upper-body model, pelvis frame).
+    `qvel0` [nv] starts the robot moving (a push); `model` replaces the robot's replay model
+    (e.g. one with other limits, built with `ReplayModel(robot.mj_spec(), robot_layout(robot))`).
     """
     t_build = time.perf_counter()
-    rm = replay_model(robot)  # compiled once per process: not part of the replay's wall time
+    rm = model if model is not None else replay_model(robot)  # compiled once per process: not timed
     wall0 = time.perf_counter()
     build_s = wall0 - t_build
     names = rm.layout.tracked_joints
@@ -534,7 +531,7 @@ def replay(
     tau_ff = _feed_forward(upper, q_ref, qd_ref, qdd_ref)
     qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
     qpos0[rm.tracked_qadr] = q_ref[0]
-    tr = simulate(rm, qpos0, q_ref, qd_ref, tau_ff)
+    tr = simulate(rm, qpos0, q_ref, qd_ref, tau_ff, qvel0)
 
     step = max(1, int(round(1.0 / (hand_rate_hz * dt))))
     rows = np.arange(n_settle, n_settle + n_motion + 1, step)

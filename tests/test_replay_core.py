@@ -59,6 +59,7 @@ def test_cop_from_contacts_equals_com_projection_and_rnea_zmp():
     q = np.concatenate([qm[:3], qm[4:7], qm[3:4], qm[7:]])  # MuJoCo wxyz -> pinocchio xyzw
     com = pin.centerOfMass(model, data, q)
     tau = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))
+    pin.forwardKinematics(model, data, q)  # rnea does not update oMi
     base = data.oMi[1].act(pin.Force(tau[:6]))  # wrench the floor must supply, world, about origin
     zmp = mt.zmp_from_base_wrench(base.linear, base.angular)
 

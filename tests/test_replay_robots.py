@@ -1,0 +1,149 @@
+"""The replay on the real robots: standing, CoP = ZMP from pinocchio, saturation, a push, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bench import metrics as mt
+from bench.cli import main
+from bench.motion import Motion, save_motion
+from bench.replay import ReplayModel, floor_wrench, replay, replay_model, robot_layout
+from bench.robots import load_robot, robot_names
+
+CONTRACT_KEYS = [
+    "fell",
+    "min_zmp_margin_m",
+    "zmp_outside_fraction",
+    "max_torque_demand_ratio",
+    "torque_saturation_fraction",
+    "joint_rmse_rad",
+    "hand_error_m",
+    "self_collision_steps",
+    "sim_time_s",
+    "wall_time_s",
+]
+
+
+def still_motion(robot, q: np.ndarray | None = None, duration: float = 1.0) -> Motion:
+    q = robot.upper_rest_q if q is None else q
+    times = np.linspace(0.0, duration, 5)
+    return Motion.from_samples(times, np.tile(q, (5, 1)), robot.upper_joint_names, robot=robot.name)
+
+
+def pin_state(robot, qpos, qvel, qacc):
+    """MuJoCo (qpos with a wxyz free joint, qvel = [v world, w local], qacc its derivative) ->
+    pinocchio full_model (q xyzw, v = [v local, w local], a = dv/dt)."""
+    full = robot.full_model
+    q, v, a = pin.neutral(full), np.zeros(full.nv), np.zeros(full.nv)
+    q[:3] = qpos[:3]
+    q[3:7] = [qpos[4], qpos[5], qpos[6], qpos[3]]
+    R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+    w = qvel[3:6]
+    v[:3], v[3:6] = R.T @ qvel[:3], w
+    a[:3], a[3:6] = R.T @ qacc[:3] - np.cross(w, R.T @ qvel[:3]), qacc[3:6]
+    for j in robot.joint_names:
+        jj = full.joints[full.getJointId(j)]
+        q[jj.idx_q] = qpos[robot.mj.qpos_adr[j]]
+        v[jj.idx_v] = qvel[robot.mj.dof_adr[j]]
+        a[jj.idx_v] = qacc[robot.mj.dof_adr[j]]
+    return q, v, a
+
+
+@pytest.mark.parametrize("name", robot_names())
+def test_standing_replay_and_cop_equals_rnea_zmp(name):
+    """Standing still: no fall, margin > 0, no saturation. At the end, the CoP from the contact
+    forces (the replay's sensor, and mj_contactForce) equals the ZMP from pinocchio RNEA of the
+    free-flyer model at the simulated q, v, a, to 1 mm, and is near the CoM ground projection."""
+    robot = load_robot(name)
+    res = replay(robot, still_motion(robot), settle_s=1.0, hold_s=0.5)
+    m = res.metrics
+    assert list(m)[: len(CONTRACT_KEYS)] == CONTRACT_KEYS
+    assert not m["fell"]
+    assert m["min_zmp_margin_m"] > 0.02
+    assert m["zmp_outside_fraction"] == 0.0
+    assert m["torque_saturation_fraction"] == 0.0 and m["max_torque_demand_ratio"] < 1.0
+    assert m["joint_rmse_rad"] < 0.01 and m["hand_error_m"] < 0.01
+    assert m["self_collision_steps"] == 0
+    assert m["sim_time_s"] == pytest.approx(2.5)
+
+    s = res.series
+    k = len(s.times) - 1
+    rm = replay_model(robot)
+    d = mujoco.MjData(rm.model)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = s.qpos[k], s.qvel[k], s.ctrl[k]
+    mujoco.mj_forward(rm.model, d)
+    f, t = floor_wrench(rm.model, d)
+    cop_contacts = mt.zmp_from_base_wrench(f, t)
+    full = robot.full_model
+    data = full.createData()
+    q, v, a = pin_state(robot, d.qpos, d.qvel, d.qacc)
+    tau = pin.rnea(full, data, q, v, a)
+    pin.forwardKinematics(full, data, q)  # rnea does not update oMi
+    base = data.oMi[1].act(pin.Force(tau[:6]))  # the wrench the floor supplies, world, about 0
+    zmp_rnea = mt.zmp_from_base_wrench(base.linear, base.angular)
+    com = pin.centerOfMass(full, data, q)
+    np.testing.assert_allclose(cop_contacts, zmp_rnea, atol=1e-3)
+    np.testing.assert_allclose(s.zmp_xy[k], zmp_rnea, atol=1e-3)
+    np.testing.assert_allclose(s.zmp_xy[k], com[:2], atol=5e-3)  # nearly static
+    assert f[2] == pytest.approx(robot.mass_kg * 9.81, rel=2e-2)
+    # and by hand: the margin is the CoP's distance to the hull of both soles' corners
+    poly = mt.support_polygon(s.corners_xy[k].reshape(-1, 2))
+    assert s.zmp_margin_m[k] == pytest.approx(mt.signed_distance(s.zmp_xy[k], poly), abs=2e-4)
+
+
+def test_arm_held_out_beyond_a_scaled_down_limit_saturates():
+    """G1 raises its left arm sideways to horizontal and holds it. With that shoulder's effort
+    limit scaled to half the static torque the pose needs, the demand exceeds the limit and
+    the joint saturates; with the real limit it does neither."""
+    robot = load_robot("g1")
+    names = robot.upper_joint_names
+    j = names.index("left_shoulder_roll_joint")
+    q_out = robot.upper_rest_q.copy()
+    q_out[j] = 1.5
+    times = np.linspace(0.0, 2.5, 26)
+    q = np.tile(robot.upper_rest_q, (len(times), 1))
+    s = np.clip(times / 1.5, 0.0, 1.0)
+    q[:, j] = robot.upper_rest_q[j] + (1.5 - robot.upper_rest_q[j]) * s * s * (3 - 2 * s)  # smoothstep
+    motion = Motion.from_samples(times, q, names, robot="g1")
+    need = abs(pin.rnea(robot.upper_model, robot.upper_model.createData(), q_out, 0 * q_out, 0 * q_out)[j])
+    assert need < robot.limits.tau_max[j]
+
+    strong = replay(robot, motion, settle_s=0.3, hold_s=0.5).metrics
+    spec = robot.mj_spec()
+    spec.joint(names[j]).actfrcrange = [-0.5 * need, 0.5 * need]
+    weak_model = ReplayModel(spec, robot_layout(robot))
+    assert weak_model.tracked_limit[j] == pytest.approx(0.5 * need)
+    weak = replay(robot, motion, settle_s=0.3, hold_s=0.5, model=weak_model).metrics
+    assert strong["max_torque_demand_ratio"] < 1.0 and strong["torque_saturation_fraction"] == 0.0
+    assert weak["max_torque_demand_ratio"] > 1.0
+    assert weak["torque_saturation_fraction"] > 0.3
+    assert weak["torque_saturation_fraction_per_joint"]["left_shoulder_roll_joint"] > 0.3
+    assert weak["joint_rmse_rad"] > strong["joint_rmse_rad"]  # the arm sagged
+
+
+def test_pushed_over_robot_fell():
+    robot = load_robot("g1")
+    rm = replay_model(robot)
+    push = np.zeros(rm.model.nv)
+    push[0] = 2.0  # m/s forward, at the pelvis
+    m = replay(robot, still_motion(robot, duration=1.0), settle_s=0.0, hold_s=1.0, qvel0=push).metrics
+    assert m["fell"]
+    assert m["pelvis_drop_m"] > 0.15 or m["non_foot_floor_contact"]
+    assert m["min_zmp_margin_m"] < 0.0
+
+
+def test_replay_cli_json(tmp_path, capsys):
+    robot = load_robot("g1")
+    motion = still_motion(robot)
+    path = save_motion(tmp_path / "still.npz", motion, np.zeros((5, len(robot.upper_joint_names))))
+    assert main(["replay", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out)[: len(CONTRACT_KEYS)] == CONTRACT_KEYS
+    assert out["fell"] is False and out["robot"] == "g1"
+    assert main(["replay", str(tmp_path / "missing.npz")]) == 2
+    assert "error" in capsys.readouterr().err

@@ -1,0 +1,66 @@
+"""The rerun recording of a replay: it opens with the SDK's own reader and holds the entities."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from bench.clips import load_clip
+from bench.motion import Motion
+from bench.replay import replay
+from bench.robots import load_robot
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory, clips_dir):
+    robot = load_robot("g1")
+    human = load_clip(clips_dir / "cmu_05_12_dance_arms_high_slow.bvh")
+    names = robot.upper_joint_names
+    times = np.linspace(0.0, 2.0, 21)
+    q = np.tile(robot.upper_rest_q, (len(times), 1))
+    q[:, names.index("left_elbow_joint")] += 0.3 * np.sin(np.pi * times / 2.0)
+    motion = Motion.from_samples(times, q, names, robot="g1")
+    path = tmp_path_factory.mktemp("rrd") / "g1.rrd"
+    result = replay(robot, motion, human=human, rrd_path=str(path), settle_s=0.5, hold_s=0.5)
+    return path, result, robot
+
+
+def test_rrd_holds_the_entities(recording):
+    path, result, robot = recording
+    assert result.rrd_path == str(path) and path.stat().st_size > 0
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) == 1  # the saved default blueprint
+    store = reader.store()
+    entities = set(store.schema().entity_paths())
+    for e in (
+        f"/world/robot/{robot.pelvis}",
+        "/world/human/bones",
+        "/world/zmp",
+        "/world/support",
+        "/world/floor",
+        "/plots/torque_ratio",
+        "/plots/zmp_margin",
+        "/plots/q/left_elbow_joint",
+        "/plots/q/right_shoulder_pitch_joint",
+    ):
+        assert e in entities, e
+    meshes = [e for e in entities if e.startswith("/world/robot/") and "/mesh" in e]
+    assert len(meshes) > 10
+    summary = store.summary()
+    assert "timelines=['time']" in summary
+    # the pelvis pose is sent as one column at 50 Hz over the 3 s replay
+    line = next(ln for ln in summary.splitlines() if ln.startswith(f"/world/robot/{robot.pelvis} ") and "time" in ln)
+    assert "rows=150" in line
+    assert result.metrics["log_wall_time_s"] > 0
+
+
+@pytest.mark.skipif(shutil.which("rerun") is None, reason="no rerun command")
+def test_rrd_verify(recording):
+    path, _, _ = recording
+    out = subprocess.run(["rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
