@@ -76,6 +76,23 @@ def basis(knots: np.ndarray, times: np.ndarray, k: int = DEGREE) -> Basis:
     return Basis(times, span, *locals_, tuple(mats))
 
 
+def derivative_coefficients(knots: np.ndarray, k: int = DEGREE) -> tuple[np.ndarray, np.ndarray]:
+    """qd(t) is a degree k-1 B-spline whose coefficients are D @ C, D[i] = a_i (e_{i+1} - e_i) with
+    a_i = k / (t_{i+k+1} - t_{i+1}) (scipy's derivative spline of the identity). Returns a [n_coef-1]
+    and the derivative spline's knots. By the convex-hull property, |D @ C| <= v bounds |qd(t)|
+    everywhere."""
+    nc = n_coefficients(knots, k)
+    der = BSpline(knots, np.eye(nc), k).derivative(1)
+    d = der.c[: nc - 1]
+    a = np.diag(d, 1).copy()
+    expect = np.zeros_like(d)
+    i = np.arange(nc - 1)
+    expect[i, i], expect[i, i + 1] = -a, a
+    if not np.allclose(d, expect, rtol=1e-12, atol=1e-9 * np.abs(a).max()):
+        raise AssertionError("unexpected derivative-spline structure")
+    return a, der.t
+
+
 def evaluate(bas: Basis, coefs: np.ndarray, nu: int = 0) -> np.ndarray:
     """q (nu=0), qd (1) or qdd (2) at the basis' times: [n, J]."""
     return bas.matrices[nu] @ coefs
@@ -93,13 +110,14 @@ def spline(knots: np.ndarray, coefs: np.ndarray, k: int = DEGREE) -> BSpline:
 
 class BandAssembler:
     """Sums of per-interval blocks as one symmetric banded matrix over all n_coef * J unknowns
-    (coefficient-major), in LAPACK lower band storage [(k+1)J, n_coef J] for cholesky_banded.
+    (coefficient-major), in LAPACK lower band storage ab[d, c] = A[c + d, c] for cholesky_banded.
 
-    The entry (row, col) of interval m's block lands at flat index off + m * J of the band, with `off`
-    fixed per block layout, so a set of intervals is scattered with a few fancy-indexed adds: the
-    intervals m and m + k + 1 never overlap, so each of k + 1 phases has no duplicate index.
-    Block layouts: "rsab" [.., k+1, k+1, J, J] (kron(B B^T, A) from kron_products) and "rasb"
-    [.., (k+1)J, (k+1)J] (outer products of coefficient-major row vectors)."""
+    Interval m's block covers unknowns m J .. m J + (k+1) J - 1: it is first gathered into its own
+    local band [u + 1, (k+1) J], which lands on the columns m J .. of ab. Intervals m and m + k + 1
+    never overlap, so the intervals of one phase (m mod k+1) are added with one slice (all intervals)
+    or one duplicate-free fancy index (a subset). Block layouts: "rsab" [.., k+1, k+1, J, J]
+    (kron(B B^T, A)), "rasb" [.., (k+1)J, (k+1)J] (outer products of coefficient-major rows) and
+    "rsa" [.., k+1, k+1, J] (blocks diagonal in the joints)."""
 
     def __init__(self, n_coef: int, n_joints: int, k: int = DEGREE):
         self.n_coef, self.j, self.k = n_coef, n_joints, k
@@ -107,45 +125,50 @@ class BandAssembler:
         self.u = self.w - 1  # half-bandwidth
         self.n = n_coef * n_joints
         self.m_int = n_coef - k
-        j, kp = n_joints, k + 1
-        r, s_, a, b = np.meshgrid(*(np.arange(kp), np.arange(kp), np.arange(j), np.arange(j)), indexing="ij")
-        self._layouts = {}
-        for name, row, col in (
-            ("rsab", r * j + a, s_ * j + b),
-            ("rasb", (r * j + a).transpose(0, 2, 1, 3), (s_ * j + b).transpose(0, 2, 1, 3)),
+        j, kp, w = n_joints, k + 1, self.w
+        d, cl = np.meshgrid(np.arange(self.u + 1), np.arange(w), indexing="ij")
+        rl = cl + d  # local row of each local-band entry; >= w is outside the block
+        inside = rl < w
+        rl = np.where(inside, rl, 0)
+        r, a, s_, b = rl // j, rl % j, cl // j, cl % j
+        self._gather = {}
+        for name, flat, size in (
+            ("rasb", rl * w + cl, w * w),
+            ("rsab", ((r * kp + s_) * j + a) * j + b, w * w),
+            ("rsa", ((r * kp + s_) * j + a), kp * kp * j),
         ):
-            row, col = row.reshape(-1), col.reshape(-1)
-            sel = np.flatnonzero(row >= col)
-            self._layouts[name] = (sel, (row[sel] - col[sel]) * self.n + col[sel])
-        # diagonal-in-joint blocks [.., k+1, k+1, J]: entries (r, s, a, a)
-        r2, s2, a2 = np.meshgrid(np.arange(kp), np.arange(kp), np.arange(j), indexing="ij")
-        row, col = (r2 * j + a2).reshape(-1), (s2 * j + a2).reshape(-1)
-        sel = np.flatnonzero(row >= col)
-        self._layouts["rsa"] = (sel, (row[sel] - col[sel]) * self.n + col[sel])
+            ok = inside if name != "rsa" else inside & (a == b)
+            self._gather[name] = (np.where(ok, flat, size).reshape(-1), size)
 
     def zeros(self) -> np.ndarray:
         return np.zeros((self.u + 1, self.n))
 
     def add(self, ab: np.ndarray, blocks: np.ndarray, layout: str, intervals: np.ndarray | None = None) -> None:
         """ab += blocks (one per interval in `intervals`, default all), read in `layout`."""
-        sel, off = self._layouts[layout]
+        idx, size = self._gather[layout]
+        nb = len(blocks)
+        padded = np.zeros((nb, size + 1))
+        padded[:, :size] = blocks.reshape(nb, -1)
+        local = padded[:, idx].reshape(nb, self.u + 1, self.w)
+        kp, j, w = self.k + 1, self.j, self.w
         if intervals is None:
-            intervals = np.arange(self.m_int)
-        flat_ab = ab.reshape(-1)
-        vals = blocks.reshape(len(intervals), -1)[:, sel]
-        phase = intervals % (self.k + 1)
-        for p in range(self.k + 1):
+            for p in range(kp):
+                part = local[p::kp]
+                if len(part):
+                    ab[:, p * j : p * j + len(part) * w] += part.transpose(1, 0, 2).reshape(self.u + 1, -1)
+            return
+        phase = intervals % kp
+        for p in range(kp):
             rows = np.flatnonzero(phase == p)
             if len(rows):
-                flat_ab[off[None, :] + (intervals[rows] * self.j)[:, None]] += vals[rows]
+                cols = (intervals[rows, None] * j + np.arange(w)[None, :]).reshape(-1)
+                ab[:, cols] += local[rows].transpose(1, 0, 2).reshape(self.u + 1, -1)
 
     def free(self, ab: np.ndarray, n_fixed: int = N_FIXED) -> np.ndarray:
-        """The band over the unknowns without the first and last n_fixed coefficients (lower storage
-        reads only entries inside the matrix, so slicing columns is enough)."""
+        """The band over the unknowns without the first and last n_fixed coefficients (in lower
+        storage a column's entries lie at or below it: slice the columns, drop what falls off)."""
         nf = n_fixed * self.j
         out = np.ascontiguousarray(ab[:, nf:-nf])
-        # entries below the last free row belong to fixed unknowns: zero them (LAPACK would ignore
-        # the part outside the matrix, but keep it clean)
         for d in range(1, self.u + 1):
             out[d, out.shape[1] - d :] = 0.0
         return out

@@ -53,6 +53,7 @@ class Config:
     sigma0: float = 10.0  # eq. (16): initial penalty
     alpha: float = 10.0  # eq. (16): sigma^{k+1} = alpha sigma^k, alpha in [5, 10]
     sigma_bar: float = 1e7  # eq. (16): threshold above which sigma stops growing
+    sigma_growth: Literal["always", "stall"] = "always"  # grow every outer iteration (the seed) or on stalls
     max_outer: int = 12
     max_inner: int = 12
     feas_tol: float = 2e-4  # ||psi||_inf (normalised by the limits) at convergence
@@ -60,6 +61,10 @@ class Config:
     max_refinements: int = 5
     check_rate_hz: float = 1000.0
     fd_step: float = 1e-6
+    max_step_rad: float = 0.3  # largest change of one coefficient per step
+    inner_rtol: float = 1e-4  # inner loop stops when the merit falls by less than rtol merit + atol
+    inner_atol: float = 1e-10  # (the merit is a mean of rad^2: 1e-10 is (1e-5 rad)^2)
+    near_active: float = 0.1  # rows this close to their (normalised) limit join the GN model
 
 
 class _Sampling(NamedTuple):
@@ -94,6 +99,7 @@ class _Solver:
         self.lo, self.hi = lo, hi
         self.tau_lim = cfg.margin * problem.limits.tau_max
         self.qd_lim = cfg.margin * problem.limits.qd_max
+        self.dcoef, _ = bspline.derivative_coefficients(knots)  # qd's control polygon: a_i (C[i+1] - C[i])
         self.w_track = 1.0 / self.N
         self.w_kp = problem.sigma / self.N
         self.w_acc = cfg.accel_weight / len(cons_times)
@@ -178,7 +184,8 @@ class _Solver:
                 dq, dv, da = pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
                 A[i] = dq
                 Bv[i] = dv
-                M[i] = np.triu(da) + np.triu(da, 1).T
+                M[i] = da
+            M = np.triu(M) + np.swapaxes(np.triu(M, 1), 1, 2)  # pinocchio fills the upper triangle
             self.stats["rnea_derivatives"] += n
         return A, Bv, M
 
@@ -194,7 +201,7 @@ class _Solver:
         qs, vs, as_ = (bspline.evaluate(c, C, nu) for nu in range(3))
         tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
         self.stats["rnea"] += len(qs)
-        g = self.constraints(x, tau, vs)
+        g = self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0))
         lam_t, lam_v, lam_q = lam
         phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
         L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2)
@@ -208,7 +215,11 @@ class _Solver:
         ph_t, ph_v, ph_q = phi  # each [2, ...]: upper and lower bound
         w_t = rho * (ph_t[0] - ph_t[1]) / self.tau_lim
         w_v = rho * (ph_v[0] - ph_v[1]) / self.qd_lim
-        act_t = (ph_t[0] > 0) | (ph_t[1] > 0)
+        # the Gauss-Newton model holds the active rows and those within `near_active` of becoming
+        # active: a step that pushes a neighbouring sample over its limit is then seen coming
+        d = self.cfg.near_active
+        near = [gi + li / rho > -d for gi, li in zip(g, lam, strict=True)]
+        act_t = near[0][0] | near[0][1]
         rows_t = np.flatnonzero(act_t.any(axis=1))
         ab = self.ab_const.copy()
         jtj = np.einsum("nki,nkj->nij", Jp, Jp) * (2 * self.w_kp)
@@ -230,26 +241,27 @@ class _Solver:
             ).reshape(len(si), -1) * (np.sqrt(rho) / self.tau_lim[ji])[:, None]
             iv, blk = bspline.grouped_products_compact(c.span[samp], G, G)
             self.band.add(ab, blk, "rasb", iv)
-        act_v = (ph_v[0] > 0) | (ph_v[1] > 0)
-        grad += c.matrices[1].T @ w_v
-        rows_v = np.flatnonzero(act_v.any(axis=1))
-        if len(rows_v):
-            hv = act_v[rows_v] * (rho / self.qd_lim**2)
-            bdv = c.bd[rows_v]
-            iv, blk = bspline.grouped_products_compact(
-                c.span[rows_v], (bdv[:, :, None] * bdv[:, None, :]).reshape(len(rows_v), -1), hv
-            )
-            self.band.add(ab, blk, "rsa", iv)
+        # speed: the derivative spline's coefficients v_i = a_i (C[i+1] - C[i]) (exact bound)
+        act_v = near[1][0] | near[1][1]
+        dv = self.dcoef[:, None] * w_v  # d merit / d v_i, times a_i
+        grad[1:] += dv
+        grad[:-1] -= dv
+        hv = (act_v * (rho / self.qd_lim**2)) * self.dcoef[:, None] ** 2  # [nc-1, J]
+        J = self.J
+        ab[0, J:] += hv.reshape(-1)
+        ab[0, :-J] += hv.reshape(-1)
+        ab[J, :-J] -= hv.reshape(-1)
         # position bounds on the free coefficients (diagonal)
         grad_free = grad[bspline.N_FIXED : -bspline.N_FIXED].reshape(-1) + rho * (ph_q[0] - ph_q[1])
         ab_free = self.band.free(ab)
-        ab_free[0] += rho * ((ph_q[0] > 0) | (ph_q[1] > 0))
+        ab_free[0] += rho * (near[2][0] | near[2][1])
         return merit, L, g, grad_free, ab_free
 
-    def constraints(self, x, tau, vs):
-        """G of eq. (11), normalised: each row <= 0 is feasible. (tau, qd, coefficient bounds)."""
+    def constraints(self, x, tau, v_coef):
+        """G of eq. (11), normalised: each row <= 0 is feasible. (tau at the constraint samples, qd's
+        control polygon, the position coefficient bounds)."""
         t = tau / self.tau_lim
-        v = vs / self.qd_lim
+        v = v_coef / self.qd_lim
         return (np.stack([t - 1, -t - 1]), np.stack([v - 1, -v - 1]), np.stack([x - self.hi_x, self.lo_x - x]))
 
     def set_bounds_x(self):
@@ -268,34 +280,41 @@ class _Outcome(NamedTuple):
     violation: float
 
 
-def _inner(solver: _Solver, x, lam, rho, cfg: Config):
+def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
+    """Levenberg-Marquardt on the augmented Lagrangian at fixed (lambda, sigma): banded
+    (H + mu diag H) dx = -grad, a step kept when the merit falls, mu adapted by the gain ratio."""
     it = 0
     merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
-    for it in range(1, cfg.max_inner + 1):
-        ab[0] += 1e-10 + 1e-9 * ab[0]
+    evals = 0
+    while it < cfg.max_inner:
+        it += 1
+        damped = ab.copy()
+        damped[0] += mu * ab[0] + 1e-12
         try:
-            cb = cholesky_banded(ab, lower=True, check_finite=False)
+            cb = cholesky_banded(damped, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
-            ab[0] += 1e-6 * (1 + ab[0])
-            cb = cholesky_banded(ab, lower=True, check_finite=False)
+            mu = max(mu * 10, 1e-6)
+            continue
         dx = -cho_solve_banded((cb, True), grad, check_finite=False)
-        slope = float(grad @ dx)
-        if -slope < 1e-9 * max(merit, 1e-12) + 1e-14:
+        big = np.abs(dx).max()
+        if big > cfg.max_step_rad:
+            dx *= cfg.max_step_rad / big
+        pred = -0.5 * float(grad @ dx)
+        if pred < cfg.inner_rtol * merit + cfg.inner_atol:
             break
-        step = 1.0
-        for _ in range(12):
-            m_new, *_ = solver.evaluate(x + step * dx, lam, rho, False)
-            if m_new <= merit + 1e-4 * step * slope:
+        m_new, *_ = solver.evaluate(x + dx, lam, rho, False)
+        evals += 1
+        gain = (merit - m_new) / pred
+        if gain > 0:
+            x = x + dx
+            mu *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
+            small = merit - m_new < cfg.inner_rtol * merit + cfg.inner_atol
+            merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
+            if small:
                 break
-            step *= 0.5
         else:
-            break
-        x = x + step * dx
-        done = merit - m_new < 1e-7 * max(merit, 1e-12) and step == 1.0
-        if done or it == cfg.max_inner:
-            break
-        merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
-    return x, it
+            mu = max(mu * 4, 1e-6)
+    return x, it, mu
 
 
 def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome:
@@ -303,8 +322,10 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome
     inner_total = 0
     converged = False
     viol = np.inf
+    mu = 1e-3
+    psi_prev = np.inf
     for _ in range(cfg.max_outer):
-        x, it = _inner(solver, x, lam, rho, cfg)
+        x, it, mu = _inner(solver, x, lam, rho, cfg, mu)
         inner_total += it
         _, L, g = solver.evaluate(x, lam, rho, False)
         psi = [np.maximum(gi, -li / rho) for gi, li in zip(g, lam, strict=True)]
@@ -317,7 +338,10 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome
         if psi_inf <= cfg.feas_tol:
             converged = True
             break
-        if rho < cfg.sigma_bar:
+        # eq. (16); with sigma_growth="stall" only while ||psi|| fails to fall 4x (Bertsekas' rule)
+        stalled = psi_inf > 0.25 * psi_prev
+        psi_prev = psi_inf
+        if rho < cfg.sigma_bar and (cfg.sigma_growth == "always" or stalled):
             rho = min(rho * cfg.alpha, cfg.sigma_bar)
     return _Outcome(x, lam, rho, converged, inner_total, outer_log, viol)
 
@@ -341,9 +365,10 @@ def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
 
 
 def _violating_times(chk: DenseCheck, threshold: float) -> np.ndarray:
-    """Times of the local maxima of each joint's torque/speed ratio above `threshold`."""
+    """Times of the local maxima of each joint's torque ratio above `threshold` (speeds and positions
+    are bounded exactly through the spline's control polygons)."""
     out = []
-    for r in (chk.tau_ratio, chk.qd_ratio):
+    for r in (chk.tau_ratio,):
         over = r > threshold
         if not over.any():
             continue
@@ -441,10 +466,13 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     }
 
     # 1. Algorithm 1
-    rt = retime(problem.q_ref, problem.fps, lim.qd_max, cfg.retime_safety)
+    # (on q_c clipped to the bounds: the robot cannot follow the part outside them anyway, and a
+    # jump into or out of an unreachable range is no speed the robot has to meet)
+    q_clip = np.clip(problem.q_ref, lim.q_min, lim.q_max)
+    rt = retime(q_clip, problem.fps, lim.qd_max, cfg.retime_safety)
     if cfg.lead_s is None:
-        lead_in = lead_time(problem.q_start, problem.q_ref[0], lim.qd_max, cfg.lead_min_s)
-        lead_out = lead_time(problem.q_ref[-1], problem.q_end, lim.qd_max, cfg.lead_min_s)
+        lead_in = lead_time(problem.q_start, q_clip[0], lim.qd_max, cfg.lead_min_s)
+        lead_out = lead_time(q_clip[-1], problem.q_end, lim.qd_max, cfg.lead_min_s)
     else:
         lead_in = lead_out = float(cfg.lead_s)
     frame_times = lead_in + rt.times
@@ -460,13 +488,17 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     solver = _Solver(problem, cfg, knots, frame_times, cons_times, lo, hi)
     solver.set_bounds_x()
 
-    # initial guess: the spline closest to the re-timed q_c (the quadratic part of L), in bounds
+    # initial guess: the spline closest to the re-timed q_c clipped to the bounds (the quadratic
+    # part of L), so no coefficient needs clipping
     nfix = bspline.N_FIXED * J
     c0 = np.zeros((solver.nc, J))
     c0[: bspline.N_FIXED] = problem.q_start
     c0[-bspline.N_FIXED :] = problem.q_end
     fm = solver.frames.matrices[0]
-    rhs = (fm.T @ (2 * solver.w_track * (problem.q_ref - fm @ c0))).reshape(-1)[nfix:-nfix]
+    q_fit = np.clip(q_clip, solver.lo, solver.hi)
+    rm = solver.reg.matrices[2]
+    rhs = fm.T @ (2 * solver.w_track * (q_fit - fm @ c0)) - rm.T @ (2 * solver.w_acc * (rm @ c0))
+    rhs = rhs.reshape(-1)[nfix:-nfix]
     ab0 = solver.band.free(solver.ab_const)
     ab0[0] += 1e-10
     x = cho_solve_banded((cholesky_banded(ab0, lower=True), True), rhs)
@@ -476,7 +508,7 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     # 3-6. ALM, then certification with refinement
     def zeros_lam():
         nc = len(solver.cons.times)
-        return (np.zeros((2, nc, J)), np.zeros((2, nc, J)), np.zeros((2, len(x))))
+        return (np.zeros((2, nc, J)), np.zeros((2, solver.nc - 1, J)), np.zeros((2, len(x))))
 
     lam = zeros_lam()
     rho = cfg.sigma0
@@ -510,7 +542,7 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
         solver.set_constraint_times(merged)
         lam = (
             _extend(lam[0], order, len(old)),
-            _extend(lam[1], order, len(old)),
+            lam[1],
             lam[2],
         )
     t_solve = time.perf_counter() - t0 - t_setup
