@@ -33,7 +33,8 @@ def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None
     for title, fn in (
         ("Torque ratio per method (plan check)", plot_torque_ratio),
         ("ZMP margin over time", plot_zmp_margin),
-        ("Seed Fig. 2: cmu_02_05 on talos", plot_fig2),
+        ("Seed Fig. 2: right elbow of the boxing clip (cmu_02_05 on talos)", plot_fig2),
+        ("Seed Fig. 3: replay snapshots", plot_snapshots),
     ):
         try:
             path = fn(out_dir, table, plots_dir)
@@ -168,9 +169,9 @@ def _pick_clip(table: pd.DataFrame) -> tuple[str, str] | None:
     have = table[table["series_path"].notna() & (table["series_path"].astype(str) != "")]
     if not len(have):
         return None
-    pref = have[have["clip"].astype(str).str.startswith(FIG2_CLIP) & (have["robot"].astype(str) == FIG2_ROBOT)]
-    if len(pref):
-        return str(pref.iloc[0]["clip"]), FIG2_ROBOT
+    boxing = _boxing_clip(have) if "motion_path" in have.columns else None
+    if boxing is not None:
+        return boxing
     counts = have.groupby(["clip", "robot"]).size().sort_values(ascending=False, kind="stable")
     clip, robot = counts.index[0]
     return str(clip), str(robot)
@@ -209,25 +210,119 @@ def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path
     return path
 
 
+BOXING_HINTS = ("cmu_02_05", "punch", "jab", "box")
+ELBOW = {"talos": "arm_right_4_joint"}  # robots whose elbow is not named *right*elbow*
+
+
+def _boxing_clip(table: pd.DataFrame) -> tuple[str, str] | None:
+    """The clip x robot for Fig. 2: cmu_02_05 on talos, else another boxing-like clip, talos first."""
+    clips = list(dict.fromkeys(str(c) for c in table["clip"]))
+    robots = list(dict.fromkeys(str(r) for r in table["robot"]))
+    robots = sorted(robots, key=lambda r: r != FIG2_ROBOT)
+    for hint in BOXING_HINTS:
+        for clip in clips:
+            if hint in clip.lower():
+                for robot in robots:
+                    part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
+                    if part["motion_path"].notna().any():
+                        return clip, robot
+    return None
+
+
+def _elbow(joint_names: list[str], robot: str) -> str | None:
+    if robot in ELBOW and ELBOW[robot] in joint_names:
+        return ELBOW[robot]
+    hits = [j for j in joint_names if "right" in j and "elbow" in j]
+    return hits[0] if hits else None
+
+
 def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
-    part = table[table["clip"].astype(str).str.startswith(FIG2_CLIP) & (table["robot"].astype(str) == FIG2_ROBOT)]
-    if not len(part):
-        return f"skip: {FIG2_CLIP} on {FIG2_ROBOT} is not in this run"
+    """The seed's Fig. 2: the right elbow of the boxing clip, human reference vs each method's
+    plan (re-timed where the method re-times), with the joint's position and velocity limits."""
+    if "motion_path" not in table.columns:
+        return "skip: no motion files"
+    pick = _boxing_clip(table)
+    if pick is None:
+        return f"skip: no boxing-like clip ({FIG2_CLIP}, or a name with punch/jab/box) with a motion in this run"
+    clip, robot = pick
+    part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
+    from bench.motion import load_motion
+
+    plt = _pyplot()
+    fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    drawn_ref = False
+    joint = None
+    for _, r in part.iterrows():
+        rel = r.get("motion_path")
+        if not isinstance(rel, str) or not (out_dir / rel).is_file():
+            continue
+        motion, raw = load_motion(out_dir / rel)
+        names = list(motion.joint_names)
+        joint = joint or _elbow(names, robot)
+        if joint is None or joint not in names:
+            continue
+        j = names.index(joint)
+        if not drawn_ref and "reference_q" in raw and np.isfinite(raw["reference_q"][:, j]).all():
+            ref = raw["reference_q"][:, j]
+            t_ref = np.linspace(0.0, float(r.get("clip_duration_s") or motion.duration_s), len(ref))
+            ax_q.plot(t_ref, ref, color="k", lw=1.2, ls=":", label="human reference (clip timing)")
+            ax_v.plot(t_ref, np.gradient(ref, t_ref), color="k", lw=1.0, ls=":")
+            drawn_ref = True
+        t = np.linspace(motion.t_start, motion.t_end, 3000)
+        s = motion.sample(t)
+        ax_q.plot(t - motion.t_start, s.q[:, j], lw=1.1, label=str(r["method"]))
+        ax_v.plot(t - motion.t_start, s.qd[:, j], lw=1.0)
+    if joint is None:
+        plt.close(fig)
+        return "skip: no right-elbow joint in the motion files"
     try:
-        from bench import figures
-    except ImportError:
-        return "skip: bench.figures is not available"
-    motions = {
-        str(r["method"]): out_dir / str(r["motion_path"])
-        for _, r in part.iterrows()
-        if isinstance(r.get("motion_path"), str) and (out_dir / str(r["motion_path"])).is_file()
-    }
-    if not motions:
-        return "skip: no motion file for it"
-    path = plots_dir / f"fig2_{FIG2_CLIP}_{FIG2_ROBOT}.png"
-    clip_path = str(part.iloc[0].get("clip_path", ""))
-    result = figures.report_fig2(clip_path=clip_path, robot=FIG2_ROBOT, motions=motions, path=path)
-    return Path(result) if result else path
+        from bench.robots import load_robot
+
+        rb = load_robot(robot)
+        k = list(rb.upper_joint_names).index(joint)
+        for ax, lo, hi in (
+            (ax_q, rb.limits.q_min[k], rb.limits.q_max[k]),
+            (ax_v, -rb.limits.qd_max[k], rb.limits.qd_max[k]),
+        ):
+            for v in (lo, hi):
+                ax.axhline(float(v), color="tab:red", lw=0.8, ls="--")
+    except Exception:  # noqa: BLE001 - limits are a bonus on this plot
+        pass
+    ax_q.set_ylabel(f"{joint} (rad)")
+    ax_v.set_ylabel("velocity (rad/s)")
+    ax_v.set_xlabel("time (s)")
+    ax_q.set_title(f"Right elbow, {clip} on {robot} (dashed red: limits)")
+    ax_q.legend(fontsize=8, loc="best")
+    for ax in (ax_q, ax_v):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = plots_dir / f"fig2_{clip}_{robot}.png"
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def plot_snapshots(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    """MuJoCo offscreen renders in a child process (a missing or broken GL costs only this plot)."""
+    import os
+    import subprocess
+    import sys
+
+    pick = _pick_clip(table)
+    if pick is None:
+        return "skip: no run saved replay states"
+    clip, robot = pick
+    path = plots_dir / f"snapshots_{clip}_{robot}.png"
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    cmd = [sys.executable, "-m", "bench.snapshots", str(out_dir), clip, robot, str(path)]
+    try:
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        return "skip: offscreen rendering timed out"
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
+        return f"skip: no offscreen rendering here (MUJOCO_GL={env['MUJOCO_GL']}: {last[:200]})"
+    return path
 
 
 def _save(fig, path: Path) -> None:

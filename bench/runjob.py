@@ -24,6 +24,7 @@ import numpy as np
 from bench.runner import Job
 
 SERIES_HZ = 100.0
+SNAPSHOTS = 6
 _RUNNER_REPLAY_KEYS = ("rrd", "timeseries")
 
 
@@ -237,6 +238,13 @@ def _save_series(out: Path, job: Job, series) -> str:
     for name in ("settle_s", "motion_s"):
         if hasattr(series, name):
             arrays[name] = np.float64(getattr(series, name))
+    qpos = getattr(series, "qpos", None)
+    if qpos is not None and hasattr(series, "settle_s") and hasattr(series, "motion_s"):
+        # six whole-robot states over the motion, for the report's snapshots (seed Fig. 3)
+        snap_t = float(series.settle_s) + np.linspace(0.0, float(series.motion_s), SNAPSHOTS)
+        rows = np.clip(np.searchsorted(times, snap_t), 0, len(times) - 1)
+        arrays["snap_times"] = times[rows]
+        arrays["snap_qpos"] = np.asarray(qpos, dtype=float)[rows]
     rel = Path("series") / f"{job.stem}.npz"
     path = out / rel
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -452,7 +452,14 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
                     idle = _Worker(ctx, execute)
                     pool.append(idle)
                 taken = {w.last_clip for w in pool if w is not idle and w.job is not None}
-                idle.give(pending.pop(pick_next(pending, idle.last_clip, taken)))
+                i = pick_next(pending, idle.last_clip, taken)
+                try:
+                    idle.give(pending[i])
+                except OSError:  # it died while idle: replace it, the job stays pending
+                    idle.kill()
+                    pool.remove(idle)
+                    continue
+                pending.pop(i)
             busy = [w for w in pool if w.job is not None]
             now = time.monotonic()
             wait_s = min([w.started + w.job.timeout_s - now for w in busy] + [1.0])
