@@ -169,7 +169,7 @@ def _pick_clip(table: pd.DataFrame) -> tuple[str, str] | None:
     have = table[table["series_path"].notna() & (table["series_path"].astype(str) != "")]
     if not len(have):
         return None
-    boxing = _boxing_clip(have) if "motion_path" in have.columns else None
+    boxing = _boxing_clip(have, need="series_path")
     if boxing is not None:
         return boxing
     counts = have.groupby(["clip", "robot"]).size().sort_values(ascending=False, kind="stable")
@@ -214,7 +214,7 @@ BOXING_HINTS = ("cmu_02_05", "punch", "jab", "box")
 ELBOW = {"talos": "arm_right_4_joint"}  # robots whose elbow is not named *right*elbow*
 
 
-def _boxing_clip(table: pd.DataFrame) -> tuple[str, str] | None:
+def _boxing_clip(table: pd.DataFrame, need: str = "motion_path") -> tuple[str, str] | None:
     """The clip x robot for Fig. 2: cmu_02_05 on talos, else another boxing-like clip, talos first."""
     clips = list(dict.fromkeys(str(c) for c in table["clip"]))
     robots = list(dict.fromkeys(str(r) for r in table["robot"]))
@@ -224,7 +224,7 @@ def _boxing_clip(table: pd.DataFrame) -> tuple[str, str] | None:
             if hint in clip.lower():
                 for robot in robots:
                     part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
-                    if part["motion_path"].notna().any():
+                    if need in part.columns and part[need].notna().any():
                         return clip, robot
     return None
 
