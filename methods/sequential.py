@@ -52,10 +52,10 @@ class Config:
     rest_ends: bool = True  # q = q_start / q_end with qd = qdd = 0 at the ends (eq. 3)
     margin: float = 2e-3  # stages aim at (1 - margin) x limit, so the plan check sees <= 1
     check_rate_hz: float = 1000.0  # the torque (and position) grid, as the plan check samples
-    torque_knot_spacing_s: float = 0.025  # knots of the torque stage's correction (0: every frame)
+    torque_knot_spacing_s: float = 0.0  # knots of the torque stage's correction (0: every frame)
     active_fraction: float = 0.7  # torque rows enter the QP from this fraction of the limit
-    slack_weight: float = 1e3  # elastic penalty on torque-limit excess (per unit of ratio)
-    damping: float = 1e-3  # initial Levenberg-Marquardt damping of the torque SQP
+    slack_weight: float = 10.0  # initial price of torque-limit excess (per unit of ratio), x10 as needed
+    damping: float = 1e-2  # initial Levenberg-Marquardt damping of the torque SQP (x the Hessian)
     max_iterations: int = 60  # torque SQP iterations (accepted steps and rejections)
     max_refinements: int = 12  # velocity stage: rounds of adding constraint times
     step_tol: float = 1e-5  # rad: the torque SQP has converged when no coefficient moves more,
@@ -356,6 +356,26 @@ def linearise(
     return Linear(tau[m, j] * scale, G)
 
 
+class _TorqueQP(NamedTuple):
+    """One torque-stage QP in [x, s]: rows modelled as const + G x, elastic within +-bound."""
+
+    P: sp.spmatrix
+    c: np.ndarray
+    A_eq: sp.spmatrix | None
+    b_eq: np.ndarray | None
+    A_in: sp.spmatrix  # [G -I; G I; 0 I; position rows]
+    R: int
+    bound: float
+    fixed_lo: list[np.ndarray]
+    fixed_hi: list[np.ndarray]
+
+    def solve(self, const: np.ndarray):
+        R, inf = self.R, np.inf
+        lo = np.concatenate([np.full(R, -inf), -self.bound - const, np.zeros(R), *self.fixed_lo])
+        hi = np.concatenate([self.bound - const, np.full(R, inf), np.full(R, inf), *self.fixed_hi])
+        return solve_qp(self.P, self.c, A_eq=self.A_eq, b_eq=self.b_eq, A_in=self.A_in, lo=lo, hi=hi)
+
+
 def _excess(ratio: np.ndarray, bound: float) -> float:
     return float(np.sum(np.maximum(np.abs(ratio) - bound, 0.0)))
 
@@ -381,9 +401,10 @@ def limit_torque(
 
     Each iteration linearises tau/tau+ at the rows (time, joint) that can bind: every breakpoint
     and every grid-local peak whose ratio is at least `active_fraction`, plus every peak that was
-    ever over the bound. Excess is elastic (slacks priced at `slack_weight`), so each QP is
-    feasible; a step is accepted when it lowers the l1 merit (objective + slack_weight x excess
-    over the whole grid) by a tenth of what the QP predicted, else the damping grows tenfold.
+    ever over the bound, and every grid point over it. Excess is elastic (slacks priced at rho,
+    from `slack_weight`), so each QP is feasible; a step is accepted when it lowers the l1 merit
+    (objective + rho x excess over the grid) by a tenth of what the QP predicted, else the damping
+    grows tenfold. At a stationary point with excess left, rho grows tenfold (up to 1e6).
     """
     start = time.perf_counter()
     model, lim = problem.model, problem.limits
@@ -407,80 +428,112 @@ def limit_torque(
     ever = np.zeros((len(grid), J), dtype=bool)  # peaks once over the bound stay rows
 
     def assess(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """|tau|/tau+ on the grid, its local peaks in time, the summed excess, the max."""
+        """tau/tau+ on the grid (signed), the local peaks of its size, the summed excess, the max."""
         spline = basis.spline(c)
-        ratio = np.abs(torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max)
+        signed = torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max
+        ratio = np.abs(signed)
         padded = np.pad(ratio, ((1, 1), (0, 0)), constant_values=-1.0)
         peaks = (ratio >= padded[:-2]) & (ratio >= padded[2:])
-        return ratio, peaks, _excess(ratio, bound), float(ratio.max())
+        return signed, peaks, _excess(ratio, bound), float(ratio.max())
 
-    ratio, peaks, excess, peak = assess(coefs)
+    signed, peaks, excess, peak = assess(coefs)
     merit = objective(basis, coefs, tgt) + rho * excess
-    iterations, converged, message, max_rows = 0, False, "", 0
+    iterations, converged, message, max_rows, qp_time = 0, False, "", 0, 0.0
     eye = sp.identity(n, format="csc")
     while iterations < config.max_iterations:
         iterations += 1
+        ratio = np.abs(signed)
         ever |= peaks & (ratio > bound)
-        rows = ever | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
+        rows = ever | (ratio > bound) | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
         g_idx, j_idx = np.nonzero(rows)
         lin = linearise(model, basis, coefs, space, grid[g_idx], j_idx, lim.tau_max)
         R = len(g_idx)
         max_rows = max(max_rows, R)
         # unknowns: [x (correction, joint-major), s (R slacks >= 0)]
         H, g = _quadratic(space, basis, coefs, tgt)
-        P = sp.block_diag([sp.kron(sp.identity(J), H + 2.0 * lam * eye), sp.csc_matrix((R, R))], format="csc")
+        # Levenberg-Marquardt in the objective's own metric (its acceleration term dominates, as
+        # torque's sensitivity does), plus a whisker of identity for definiteness
+        damped = (1.0 + lam) * H + 2e-6 * lam * eye
+        P = sp.block_diag([sp.kron(sp.identity(J), damped), sp.csc_matrix((R, R))], format="csc")
         c = np.concatenate([g.T.ravel(), np.full(R, rho)])
         Gs = sp.hstack([lin.G, sp.csr_matrix((R, R))])
         I_s = sp.hstack([sp.csr_matrix((R, nx)), sp.identity(R)])
-        blocks = [Gs - I_s, Gs + I_s, I_s]
-        lo = [np.full(R, -np.inf), -bound - lin.ratio, np.zeros(R)]
-        hi = [bound - lin.ratio, np.full(R, np.inf), np.full(R, np.inf)]
+        A_in = [Gs - I_s, Gs + I_s, I_s]
+        fixed_lo, fixed_hi = [], []
         if kron_pos is not None:
             qpos = (basis.design(pos_times) @ coefs).T.ravel()
-            blocks.append(sp.hstack([kron_pos, sp.csr_matrix((kron_pos.shape[0], R))]))
-            lo.append(np.repeat(lim.q_min, len(pos_times)) - qpos)
-            hi.append(np.repeat(lim.q_max, len(pos_times)) - qpos)
+            A_in.append(sp.hstack([kron_pos, sp.csr_matrix((kron_pos.shape[0], R))]))
+            fixed_lo.append(np.repeat(lim.q_min, len(pos_times)) - qpos)
+            fixed_hi.append(np.repeat(lim.q_max, len(pos_times)) - qpos)
+        A_in = sp.vstack(A_in)
         A_eq = b_eq = None
         if config.rest_ends:
             E, e = _ends(space, basis, coefs, problem)
             A_eq = sp.hstack([sp.kron(sp.identity(J), E), sp.csr_matrix((J * E.shape[0], R))])
             b_eq = e.T.ravel()
-        sol = solve_qp(P, c, A_eq=A_eq, b_eq=b_eq, A_in=sp.vstack(blocks), lo=np.concatenate(lo), hi=np.concatenate(hi))
-        if os.environ.get("MIMICBENCH_SEQUENTIAL_DUMP") == str(iterations):
-            import pickle
 
-            with open(os.environ["MIMICBENCH_SEQUENTIAL_DUMP_TO"], "wb") as f:
-                pickle.dump((P, c, A_eq, b_eq, sp.vstack(blocks), np.concatenate(lo), np.concatenate(hi)), f)
+        qp = _TorqueQP(P, c, A_eq, b_eq, A_in, R, bound, fixed_lo, fixed_hi)
+        sol = qp.solve(lin.ratio)
+        qp_time += sol.solve_time_s
         if sol.status not in ("solved", "almost_solved"):
             lam *= 10.0
             message = f"torque QP {sol.status}"
-            if lam > 1e8:
+            if lam > 1e6:
                 break
             continue
         message = ""
         x = sol.x[:nx]
         trial = coefs + basis.refit(space, x.reshape(J, n).T)
+        # every grid point over the bound is a row, so the model's excess is the merit's
         predicted = merit - (objective(basis, trial, tgt) + rho * _excess(lin.ratio + lin.G @ x, bound))
-        t_ratio, t_peaks, t_excess, t_peak = assess(trial)
+        negligible = predicted <= config.objective_tol * merit or float(np.max(np.abs(x))) < config.step_tol
+        if negligible and peak <= bound + 1e-4:  # feasible, and no step would gain much: done
+            converged = True
+            break
+        if negligible and lam <= 0.1:  # stationary with excess left
+            if rho >= 1e6:
+                message = f"the excess stays at a stationary point (peak ratio {peak:.3f})"
+                break
+            rho *= 10.0  # too cheap an excess: price it higher and go on
+            merit = objective(basis, coefs, tgt) + rho * excess
+            continue
+        t_signed, t_peaks, t_excess, t_peak = assess(trial)
         trial_merit = objective(basis, trial, tgt) + rho * t_excess
-        small = float(np.max(np.abs(x))) < config.step_tol or predicted <= config.objective_tol * merit
-        accept = trial_merit <= merit - 0.1 * max(predicted, 0.0) or small
+        accept = trial_merit <= merit - 0.1 * predicted
+        how = "step"
+        if not accept:
+            # second-order correction (Nocedal & Wright 18.3): model the rows by their values at the
+            # trial point, keeping the Jacobian, to undo the curvature the full step ran into
+            soc = qp.solve(t_signed[g_idx, j_idx] - lin.G @ x)
+            qp_time += soc.solve_time_s
+            if soc.status in ("solved", "almost_solved"):
+                x2 = soc.x[:nx]
+                trial2 = coefs + basis.refit(space, x2.reshape(J, n).T)
+                s_signed, s_peaks, s_excess, s_peak = assess(trial2)
+                merit2 = objective(basis, trial2, tgt) + rho * s_excess
+                if merit2 <= merit - 0.1 * predicted:
+                    accept, how = True, "second-order correction"
+                    trial, trial_merit, t_signed, t_peaks, t_excess, t_peak = (
+                        trial2,
+                        merit2,
+                        s_signed,
+                        s_peaks,
+                        s_excess,
+                        s_peak,
+                    )
         if _DEBUG:
             print(
-                f"  torque it {iterations}: rows {R}, damping {lam:.0e}, merit {merit:.6g} -> {trial_merit:.6g} "
-                f"(predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| {np.max(np.abs(x)):.1e}, "
-                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {'accepted' if accept else 'rejected'}"
+                f"  torque it {iterations}: rows {R}, damping {lam:.0e}, rho {rho:.0e}, merit {merit:.6g} -> "
+                f"{trial_merit:.6g} (predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| {np.max(np.abs(x)):.1e}, "
+                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {how + ' accepted' if accept else 'rejected'}"
             )
         if accept:
-            coefs, merit, ratio, peaks, excess, peak = trial, trial_merit, t_ratio, t_peaks, t_excess, t_peak
-            lam = max(lam / 10.0, 1e-9)
-            if small and peak <= bound + 1e-4:
-                converged = True
-                break
+            coefs, merit, signed, peaks, excess, peak = trial, trial_merit, t_signed, t_peaks, t_excess, t_peak
+            lam = max(lam / 10.0, 1e-2)
         else:
             lam *= 10.0
-            if lam > 1e8:
-                message = "no step lowers the merit function any more"
+            if lam > 1e6:
+                message = f"no step lowers the merit function any more (peak ratio {peak:.3f})"
                 break
     if not converged and not message:
         message = f"torque SQP stopped after {iterations} iterations (peak ratio {peak:.3f})"
@@ -495,7 +548,7 @@ def limit_torque(
         time_s=time.perf_counter() - start,
         message=message
         or f"SQP converged in {iterations} iterations ({max_rows} torque rows at most, "
-        f"correction knots every {step_frames} frame(s))",
+        f"correction knots every {step_frames} frame(s), {qp_time:.1f} s in QPs)",
     )
     return coefs, rep
 
