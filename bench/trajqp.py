@@ -67,7 +67,9 @@ class SplineBasis:
 
     def design(self, x: np.ndarray, nu: int = 0) -> sp.csr_matrix:
         """[len(x), n_coef] sparse: coefficients -> nu-th derivative at x (x inside [t_start, t_end])."""
-        x = np.clip(np.asarray(x, dtype=float), self.t_start, self.t_end)
+        x = np.clip(np.asarray(x, dtype=float).reshape(-1), self.t_start, self.t_end)
+        if len(x) == 0:
+            return sp.csr_matrix((0, self.n_coef))
         knots, k = self.knots, self.degree
         chain = sp.identity(self.n_coef, format="csr")
         for _ in range(nu):

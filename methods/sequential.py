@@ -329,6 +329,8 @@ def linearise(
     correction on `space`: dtau/dq B + dtau/dqd B' + M B'' (pinocchio's RNEA derivatives)."""
     J = coefs.shape[1]
     n, k = space.n_coef, space.degree
+    if len(times) == 0:
+        return Linear(np.zeros(0), sp.csr_matrix((0, n * J)))
     uniq, inv = np.unique(times, return_inverse=True)
     spline = basis.spline(coefs)
     q, qd, qdd = spline(uniq), spline(uniq, nu=1), spline(uniq, nu=2)
