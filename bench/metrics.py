@@ -97,36 +97,33 @@ def signed_distance(point_xy: np.ndarray, polygon: np.ndarray) -> float:
     return nearest if np.all(cross >= 0.0) else -nearest
 
 
-def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """Vectorised `signed_distance` of points [T, 2] to the convex hulls of corners [T, N, 2]
-    (only those with `active` [T, N] true), without building the hulls.
+def hull_edges(corners_xy: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Which ordered corner pairs (i, j) (`np.where(~np.eye(N))` order) are counter-clockwise edges
+    of the convex hull of the active corners: [T, P] bool, for corners [T, N, 2], active [T, N].
 
-    An ordered pair (i, j) of active corners is a counter-clockwise hull edge when no active
-    corner lies to its right; the point is inside when it lies left of every such edge, and its
-    distance to the boundary is the nearest such edge. Collinear corners make every pair an
-    edge both ways, so the result is minus the distance to their segment; one corner gives minus
-    the distance to it; none gives `NO_SUPPORT_MARGIN_M`.
-    """
-    p = np.asarray(points_xy, dtype=float)
+    A pair of active corners is an edge when no active corner lies to its right. Collinear
+    corners make every pair an edge both ways (the hull is a segment)."""
     c = np.asarray(corners_xy, dtype=float)
     act = np.asarray(active, dtype=bool)
-    if len(p) > _CHUNK:
-        parts = [
-            signed_distance_batch(p[k : k + _CHUNK], c[k : k + _CHUNK], act[k : k + _CHUNK])
-            for k in range(0, len(p), _CHUNK)
-        ]
-        return np.concatenate(parts)
-    T, N, _ = c.shape
+    if len(c) > _CHUNK:
+        return np.concatenate([hull_edges(c[k : k + _CHUNK], act[k : k + _CHUNK]) for k in range(0, len(c), _CHUNK)])
+    N = c.shape[1]
     i, j = np.where(~np.eye(N, dtype=bool))
-    a, b = c[:, i], c[:, j]  # [T, P, 2]
-    e = b - a
-    scale = np.maximum(np.abs(c).max(axis=(1, 2)), 1.0)[:, None, None]
-    # cross of each edge with every corner: [T, P, N]
-    rel = c[:, None, :, :] - a[:, :, None, :]
+    a = c[:, i]
+    e = c[:, j] - a
+    scale = np.maximum(np.abs(c).max(axis=(1, 2)), 1.0)[:, None, None] if len(c) else 1.0
+    rel = c[:, None, :, :] - a[:, :, None, :]  # [T, P, N, 2]
     cross = e[..., 0:1] * rel[..., 1] - e[..., 1:2] * rel[..., 0]
     right = (cross < -1e-12 * scale * scale) & act[:, None, :]
-    edge = act[:, i] & act[:, j] & ~right.any(axis=2)  # [T, P]
-    # distance of p to every candidate segment
+    return act[:, i] & act[:, j] & ~right.any(axis=2)
+
+
+def _distance_to_edges(p: np.ndarray, c: np.ndarray, act: np.ndarray, edge: np.ndarray) -> np.ndarray:
+    """Signed distance of points [T, 2] to hulls given by their edges (see `hull_edges`)."""
+    T, N, _ = c.shape
+    i, j = np.where(~np.eye(N, dtype=bool))
+    a = c[:, i]
+    e = c[:, j] - a
     ap = p[:, None, :] - a
     ee = np.einsum("tpk,tpk->tp", e, e)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -139,12 +136,8 @@ def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active:
     inside = np.all(~edge | (side >= 0.0), axis=1) & edge.any(axis=1)
     out = np.where(inside, nearest, -nearest)
     n_act = act.sum(axis=1)
-    one = n_act == 1
-    if one.any():
-        k = np.argmax(act[one], axis=1)
-        out[one] = -np.linalg.norm(p[one] - c[one, k], axis=1)
-    # coincident active corners only (no proper edge): distance to that point
-    point_like = (n_act > 1) & ~np.isfinite(out)
+    # one active corner, or coincident ones only (no proper edge): minus the distance to it
+    point_like = (n_act == 1) | ((n_act > 1) & ~np.isfinite(out))
     if point_like.any():
         k = np.argmax(act[point_like], axis=1)
         out[point_like] = -np.linalg.norm(p[point_like] - c[point_like, k], axis=1)
@@ -153,36 +146,22 @@ def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active:
     return out
 
 
+def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Vectorised `signed_distance` of points [T, 2] to the convex hulls of corners [T, N, 2]
+    (only those with `active` [T, N] true), without building the hulls: the point is inside
+    when it lies left of every hull edge (`hull_edges`), and its distance to the boundary is the
+    nearest edge's. Collinear corners give minus the distance to their segment; one corner minus
+    the distance to it; none `NO_SUPPORT_MARGIN_M`.
+    """
+    p = np.asarray(points_xy, dtype=float)
+    c = np.asarray(corners_xy, dtype=float)
+    act = np.asarray(active, dtype=bool)
+    return _distance_to_edges(p, c, act, hull_edges(c, act))
+
+
 class ZmpTrace(NamedTuple):
     zmp_xy: np.ndarray  # [T, 2] CoP of all robot-floor contacts (NaN where no normal force)
     margin_m: np.ndarray  # [T] signed distance to the support polygon (+ inside)
-
-
-def signed_distance_many(points_xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """`signed_distance` of many points [M, 2] to one polygon from `support_polygon`."""
-    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-    poly = np.asarray(polygon, dtype=float).reshape(-1, 2)
-    out = np.full(len(p), NO_SUPPORT_MARGIN_M)
-    ok = np.all(np.isfinite(p), axis=1)
-    if len(poly) == 0 or not ok.any():
-        return out
-    q = p[ok]
-    if len(poly) == 1:
-        out[ok] = -np.linalg.norm(q - poly[0], axis=1)
-        return out
-    a = poly if len(poly) > 2 else poly[:1]
-    b = np.roll(poly, -1, axis=0) if len(poly) > 2 else poly[1:]
-    e = b - a  # [K, 2]
-    ap = q[:, None, :] - a[None]  # [M, K, 2]
-    ee = np.einsum("kd,kd->k", e, e)
-    s = np.clip(np.einsum("mkd,kd->mk", ap, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
-    d = np.linalg.norm(ap - s[..., None] * e, axis=-1).min(axis=1)
-    if len(poly) == 2:
-        out[ok] = -d
-        return out
-    side = e[None, :, 0] * ap[..., 1] - e[None, :, 1] * ap[..., 0]
-    out[ok] = np.where(np.all(side >= 0.0, axis=1), d, -d)
-    return out
 
 
 def zmp_margins(
@@ -199,28 +178,23 @@ def zmp_margins(
 
     force, torque, point: [T, 3] net robot-floor contact wrench (world) about `point`;
     corners_xy: [T, F, C, 2] the sole corners of F feet; in_contact: [T, F] bool.
-    Samples whose feet in contact and corners (rounded to `quantum_m`) agree share one hull,
-    so the margin is exact to within `quantum_m` at the cost of a few hulls per run
-    (`signed_distance_batch` is the exact, slower route).
+    Samples whose feet in contact and corners (rounded to `quantum_m`) agree share the hull's
+    edges (which corners make it), found once; the distances use each sample's own corners.
+    `signed_distance_batch` (edges found for every sample) is the exact, slower route.
     """
     zmp = cop_from_wrench(force, torque, point)
     zmp[np.abs(np.asarray(force, dtype=float)[:, 2]) < min_normal_force] = np.nan
     corners = np.asarray(corners_xy, dtype=float)
     T, F, C, _ = corners.shape
     feet = np.asarray(in_contact, dtype=bool)
+    flat = corners.reshape(T, F * C, 2)
+    active = np.repeat(feet, C, axis=1)
     grid = np.round(corners / quantum_m).astype(np.int64)
     grid[~feet] = 0
     key = np.concatenate([feet.astype(np.int64), grid.reshape(T, -1)], axis=1)
-    uniq, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    margin = np.empty(T)
-    inverse = inverse.reshape(-1)
-    order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
-    for g in range(len(uniq)):
-        rows = order[bounds[g] : bounds[g + 1]]
-        t0 = first[g]
-        poly = support_polygon(corners[t0][feet[t0]].reshape(-1, 2))
-        margin[rows] = signed_distance_many(zmp[rows], poly)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    edge = hull_edges(flat[first], active[first])[inverse.reshape(-1)]
+    margin = _distance_to_edges(zmp, flat, active, edge)
     return ZmpTrace(zmp, margin)
 
 

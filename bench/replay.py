@@ -370,7 +370,7 @@ def score(
             + ("passive joint damping/friction kept in the model" if passive else "no passive joint damping/friction")
         ),
         "rate_hz": 1.0 / rm.dt,
-        "settle_s": settle_steps * rm.dt,
+        "settle_s": settle_steps * rm.dt,  # rest -> start posture, then held (not scored but for falls)
         "motion_s": motion_steps * rm.dt,
         "hold_s": (T - settle_steps - motion_steps) * rm.dt,
         "no_support_margin_m": mt.NO_SUPPORT_MARGIN_M,
@@ -496,13 +496,17 @@ def replay(
     settle_s: float = 1.0,
     hold_s: float = 1.0,
     hand_rate_hz: float = 100.0,
+    blend_s: float = 0.6,
     qvel0: np.ndarray | None = None,
     model: ReplayModel | None = None,
 ) -> ReplayResult:
     """Replay `motion` (joints: the robot's upper body, any order) on `robot` and score it.
 
-    The motion's start posture is held `settle_s` before it plays and its end posture `hold_s`
-    after. `human` (a HumanMotion) is drawn beside the robot in the rerun log at `rrd_path`.
+    The robot starts standing in its rest posture (`robot.standing_q`: a posture its model is
+    known to stand in, free of self-contacts), moves to the motion's start posture during the
+    first `blend_s` of the settling (quintic, rest to rest: starting inside a self-colliding start
+    posture would kick the robot), holds it for the rest of `settle_s`, then plays the motion and
+    holds its end posture `hold_s`. `human` (a HumanMotion) is drawn beside the robot in the rerun log at `rrd_path`.
     Hand error is sampled at `hand_rate_hz` (pinocchio FK of the upper-body model, pelvis frame).
     `qvel0` [nv] starts the robot moving (a push); `model` replaces the robot's replay model
     (e.g. one with other limits, built with `ReplayModel(robot.mj_spec(), robot_layout(robot))`).
@@ -525,7 +529,20 @@ def replay(
     T = n_settle + n_motion + n_hold
     k = np.arange(T)
     s = motion.sample(motion.t_start + (k - n_settle) * dt)
-    q_ref, qd_ref, qdd_ref = (a[:, cols] for a in s)
+    q_ref, qd_ref, qdd_ref = (np.array(a[:, cols]) for a in s)
+    rest = np.asarray(robot.upper_rest_q, dtype=float)
+    n_blend = int(round(blend_s / dt)) if n_settle > 1 else 0
+    n_blend = min(n_blend, n_settle - 1)
+    if n_blend > 0 and np.abs(q_ref[0] - rest).max() > 1e-9:
+        # from the standing rest posture to the motion's start posture (quintic, rest to rest)
+        tau = np.arange(n_blend + 1) / n_blend
+        sb = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        sd = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / (n_blend * dt)
+        sdd = (60 * tau - 180 * tau**2 + 120 * tau**3) / (n_blend * dt) ** 2
+        delta = q_ref[0] - rest
+        q_ref[: n_blend + 1] = rest + sb[:, None] * delta
+        qd_ref[: n_blend + 1] = sd[:, None] * delta
+        qdd_ref[: n_blend + 1] = sdd[:, None] * delta
     upper = robot.upper_model
     # the fixed-base upper model orders joints as upper_joint_names (== names)
     tau_ff = _feed_forward(upper, q_ref, qd_ref, qdd_ref)
