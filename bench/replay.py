@@ -4,8 +4,14 @@ Protocol (issue 5): the robot floats freely on the floor, legs held at the stand
 their position + velocity actuators, upper-body joints tracking the plan with PD (the robot's
 gains) plus the feed-forward of the plan's torque (RNEA of the fixed-base upper-body model). The
 three actuators of a joint add up and MuJoCo clamps the sum at the joint's effort limit
-(`actuatorfrcrange`), so saturation is physical. 1 kHz. The robot first settles `settle_s` in the
-start posture, then plays the motion, then holds the end posture `hold_s`.
+(`actuatorfrcrange`), so saturation is physical. 1 kHz. The robot starts standing at rest, moves
+to the motion's start posture and settles there (`settle_s`), plays the motion, then holds the
+end posture `hold_s`.
+
+Scoring windows (`score`): `fell` and self-collisions over the whole replay; ZMP and torque from
+the end of the settling to the end; joint and hand tracking during the motion. Demanded torque is
+the actuators' force law before any clamp; the ZMP is the centre of pressure of every
+robot-floor contact; with no foot on the floor the margin is `bench.metrics.NO_SUPPORT_MARGIN_M`.
 
 Everything runs open loop in C (`mujoco.rollout`): every control is known in advance, and the
 sensors added here record what the metrics need at every step. MuJoCo computes sensors inside
@@ -368,6 +374,10 @@ def score(
             "sum of the joint's position (kp), velocity (kv) and feed-forward (plan RNEA) actuators before "
             "MuJoCo's clamp at the effort limit; upper-body joints; "
             + ("passive joint damping/friction kept in the model" if passive else "no passive joint damping/friction")
+        ),
+        "self_collision_is": (
+            "1 kHz steps with any contact between two robot bodies; MuJoCo excludes bodies welded "
+            "together, one joint apart, or touching at the standing posture (the robot's excludes)"
         ),
         "rate_hz": 1.0 / rm.dt,
         "settle_s": settle_steps * rm.dt,  # rest -> start posture, then held (not scored but for falls)

@@ -64,3 +64,26 @@ def test_rrd_verify(recording):
     path, _, _ = recording
     out = subprocess.run(["rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+
+
+def test_view_without_display_says_how(recording, monkeypatch, capsys):
+    from bench.commands.replay import view
+
+    path, _, _ = recording
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    view(path.parent)  # a run directory: every .rrd below it
+    out = capsys.readouterr().out
+    assert "rerun --serve-web" in out and str(path) in out
+
+
+def test_view_rejects_what_is_not_a_recording(tmp_path):
+    from bench.commands.replay import view
+    from bench.errors import BadInput
+
+    (tmp_path / "x.txt").write_text("hi")
+    with pytest.raises(BadInput):
+        view(tmp_path / "x.txt")
+    with pytest.raises(BadInput):
+        view(tmp_path)  # no .rrd inside

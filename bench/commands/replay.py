@@ -127,7 +127,7 @@ def recordings(path: Path) -> list[Path]:
             raise BadInput("not a rerun recording (.rrd)", path)
         return [path]
     if path.is_dir():
-        found = sorted(path.rglob("*.rrd"))
+        found = sorted(p for p in path.rglob("*.rrd") if not p.name.startswith("."))  # not partial files
         if not found:
             raise BadInput("no .rrd recordings in this directory", path)
         return found
