@@ -164,6 +164,53 @@ class BandAssembler:
                 cols = (intervals[rows, None] * j + np.arange(w)[None, :]).reshape(-1)
                 ab[:, cols] += local[rows].transpose(1, 0, 2).reshape(self.u + 1, -1)
 
+    def add_kron(self, ab: np.ndarray, span: np.ndarray, b: np.ndarray, mats: np.ndarray) -> None:
+        """ab += sum_n kron(b_n b_n^T, mats_n) (mats_n [J, J] symmetric), straight into the band.
+
+        The entry between coefficients i and i + delta is sum_n B_n[i] B_n[i + delta] mats_n: for each
+        delta one sparse [n_coef, n] x [n, J*J] product; each band entry comes from exactly one
+        (delta, joint pair), so one duplicate-free fancy add writes them all."""
+        n, kp = b.shape
+        j = self.j
+        if not hasattr(self, "_kron_idx"):
+            self._kron_idx = []
+            for delta in range(kp):
+                a, bb = np.meshgrid(np.arange(j), np.arange(j), indexing="ij")
+                d = delta * j + bb - a
+                ok = (d >= 0) & (d <= self.u)
+                cols = np.arange(self.n_coef)[:, None] * j + a[ok][None, :]
+                flat = d[ok][None, :] * self.n + cols
+                keep = cols < self.n  # row (i + delta) must exist too
+                keep &= (np.arange(self.n_coef)[:, None] + delta) < self.n_coef
+                self._kron_idx.append((np.flatnonzero(ok.reshape(-1)), flat, keep))
+        flat_ab = ab.reshape(-1)
+        mflat = mats.reshape(n, j * j)
+        rows = np.arange(n)
+        for delta in range(kp):
+            r = np.arange(kp - delta)
+            w = (b[:, : kp - delta] * b[:, delta:]).reshape(-1)
+            coef = (span[:, None] + r[None, :]).reshape(-1)
+            W = sp.csr_array((w, (coef, np.repeat(rows, kp - delta))), shape=(self.n_coef, n))
+            P = W @ mflat  # [n_coef, J*J]
+            sel, flat, keep = self._kron_idx[delta]
+            vals = P[:, sel]
+            flat_ab[flat[keep]] += vals[keep]
+
+    def add_kron_diag(self, ab: np.ndarray, span: np.ndarray, b: np.ndarray, weights: np.ndarray) -> None:
+        """ab += sum_n kron(b_n b_n^T, diag(weights_n)), weights [n, J]: the same sparse products
+        as add_kron, only the joint-diagonal entries."""
+        n, kp = b.shape
+        j = self.j
+        rows = np.arange(n)
+        for delta in range(kp):
+            r = np.arange(kp - delta)
+            w = (b[:, : kp - delta] * b[:, delta:]).reshape(-1)
+            coef = (span[:, None] + r[None, :]).reshape(-1)
+            W = sp.csr_array((w, (coef, np.repeat(rows, kp - delta))), shape=(self.n_coef, n))
+            P = (W @ weights).reshape(-1)  # entry (i, a) couples (i, a) with (i + delta, a)
+            m = self.n - delta * j
+            ab[delta * j, :m] += P[:m]
+
     def free(self, ab: np.ndarray, n_fixed: int = N_FIXED) -> np.ndarray:
         """The band over the unknowns without the first and last n_fixed coefficients (in lower
         storage a column's entries lie at or below it: slice the columns, drop what falls off)."""

@@ -64,6 +64,7 @@ class Config:
     max_step_rad: float = 0.3  # largest change of one coefficient per step
     inner_rtol: float = 1e-4  # inner loop stops when the merit falls by less than rtol merit + atol
     inner_atol: float = 1e-10  # (the merit is a mean of rad^2: 1e-10 is (1e-5 rad)^2)
+    damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     near_active: float = 0.1  # rows this close to their (normalised) limit join the GN model
 
 
@@ -108,8 +109,15 @@ class _Solver:
         ones_f = np.full((len(f.times), self.J), 2 * self.w_track)
         ones_r = np.full((len(r.times), self.J), 2 * self.w_acc)
         self.ab_const = self.band.zeros()
-        self.band.add(self.ab_const, bspline.diag_blocks(f.span, f.b, f.b, ones_f, self.m_int), "rsa")
-        self.band.add(self.ab_const, bspline.diag_blocks(r.span, r.bdd, r.bdd, ones_r, self.m_int), "rsa")
+        self.band.add_kron_diag(self.ab_const, f.span, f.b, ones_f)
+        self.band.add_kron_diag(self.ab_const, r.span, r.bdd, ones_r)
+        # the LM metric: torque changes predicted by the inertia at the rest posture, sum over the
+        # constraint grid of (M_jj qdd_j / tau_lim_j)^2 (constant, banded like the regulariser)
+        Mrest = pin.crba(self.model, self.data, problem.q_start)
+        wt = np.tile((np.diag(Mrest) / self.tau_lim) ** 2 / len(cons_times), (len(r.times), 1))
+        ab_t = self.band.zeros()
+        self.band.add_kron_diag(ab_t, r.span, r.bdd, wt)
+        self.ab_metric = self.band.free(ab_t)
         self.set_constraint_times(cons_times)
         self.n_free = (self.nc - 2 * bspline.N_FIXED) * self.J
         self.stats = {"rnea": 0, "rnea_derivatives": 0, "fk": 0, "jacobians": 0, "fd_rnea": 0, "fd_fk": 0}
@@ -133,7 +141,8 @@ class _Solver:
                 pin.computeJointJacobians(m, d, qf[i])
                 for k, fid in enumerate(self.fids):
                     P[i, k] = pin.updateFramePlacement(m, d, fid).translation
-                    Jp[i, 3 * k : 3 * k + 3] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+                    jac6 = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+                    Jp[i, 3 * k : 3 * k + 3] = jac6.reshape(6, -1)[:3]
             else:
                 pin.forwardKinematics(m, d, qf[i])
                 for k, fid in enumerate(self.fids):
@@ -182,9 +191,9 @@ class _Solver:
         else:
             for i in range(n):
                 dq, dv, da = pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
-                A[i] = dq
-                Bv[i] = dv
-                M[i] = da
+                A[i] = np.reshape(dq, (J, J))
+                Bv[i] = np.reshape(dv, (J, J))
+                M[i] = np.reshape(da, (J, J))
             M = np.triu(M) + np.swapaxes(np.triu(M, 1), 1, 2)  # pinocchio fills the upper triangle
             self.stats["rnea_derivatives"] += n
         return A, Bv, M
@@ -223,7 +232,7 @@ class _Solver:
         rows_t = np.flatnonzero(act_t.any(axis=1))
         ab = self.ab_const.copy()
         jtj = np.einsum("nki,nkj->nij", Jp, Jp) * (2 * self.w_kp)
-        self.band.add(ab, bspline.kron_blocks(f.span, f.b, f.b, jtj, self.m_int), "rsab")
+        self.band.add_kron(ab, f.span, f.b, jtj)
         if len(rows_t):
             A, Bv, M = self.tau_derivatives(qs[rows_t], vs[rows_t], as_[rows_t])
             wt = w_t[rows_t]
@@ -282,14 +291,22 @@ class _Outcome(NamedTuple):
 
 def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
     """Levenberg-Marquardt on the augmented Lagrangian at fixed (lambda, sigma): banded
-    (H + mu diag H) dx = -grad, a step kept when the merit falls, mu adapted by the gain ratio."""
+    (H + mu D) dx = -grad, a step kept when the merit falls, mu adapted by the gain ratio. D is the
+    diagonal of the objective's own (constant) Hessian, not of H: damping in the metric of L lets
+    steps slide along active constraints, whose sigma-sized curvature would otherwise freeze them."""
     it = 0
+    D = solver.band.free(solver.ab_const)[0] + 1e-12
+    T = solver.ab_metric * rho
     merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
     evals = 0
     while it < cfg.max_inner:
         it += 1
         damped = ab.copy()
-        damped[0] += mu * ab[0] + 1e-12
+        if cfg.damping == "torque":
+            damped += mu * T
+            damped[0] += mu * D
+        else:
+            damped[0] += mu * (D if cfg.damping == "objective" else ab[0]) + 1e-12
         try:
             cb = cholesky_banded(damped, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
@@ -305,6 +322,16 @@ def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
         m_new, *_ = solver.evaluate(x + dx, lam, rho, False)
         evals += 1
         gain = (merit - m_new) / pred
+        if gain < 0.25:
+            # rows the step switched on make the model optimistic: try shorter steps along dx
+            # (merit evaluations only) before damping more
+            for alpha in (0.5, 0.25, 0.125):
+                m_a, *_ = solver.evaluate(x + alpha * dx, lam, rho, False)
+                evals += 1
+                if m_a < m_new and m_a <= merit - 1e-4 * alpha * 2 * pred:
+                    m_new, dx, gain = m_a, alpha * dx, (merit - m_a) / (alpha * pred)
+                    mu *= 2  # the full step was too long: a little more damping next time
+                    break
         if gain > 0:
             x = x + dx
             mu *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
@@ -317,7 +344,7 @@ def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
     return x, it, mu
 
 
-def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome:
+def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list, refinement: int = 0) -> _Outcome:
     """Eq. (13)-(16): minimise the augmented Lagrangian in x, update the multipliers and sigma."""
     inner_total = 0
     converged = False
@@ -333,7 +360,14 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list) -> _Outcome
         viol = max(float(gi.max()) for gi in g)
         lam = tuple(np.maximum(0.0, li + rho * gi) for gi, li in zip(g, lam, strict=True))
         outer_log.append(
-            {"sigma": rho, "objective": float(L), "violation": max(viol, 0.0), "psi": psi_inf, "inner": it}
+            {
+                "sigma": rho,
+                "objective": float(L),
+                "violation": max(viol, 0.0),
+                "psi": psi_inf,
+                "inner": it,
+                "refinement": refinement,
+            }
         )
         if psi_inf <= cfg.feas_tol:
             converged = True
@@ -517,9 +551,12 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     inner_total = 0
     outcome = None
     for ref in range(cfg.max_refinements + 1):
-        outcome = _alm(solver, x, lam, rho, cfg, outer_log)
+        outcome = _alm(solver, x, lam, rho, cfg, outer_log, ref)
         x, lam, rho = outcome.x, outcome.lam, outcome.rho
         inner_total += outcome.inner
+        # the position rows are met to feas_tol: clip the coefficients onto the real bounds, which
+        # by the convex-hull property bounds q(t) at every instant (a change of <= feas_tol rad)
+        x = np.clip(x, np.tile(lim.q_min, len(x) // J), np.tile(lim.q_max, len(x) // J))
         spl = bspline.spline(knots, solver.coefs(x))
         chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
         worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
