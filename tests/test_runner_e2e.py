@@ -1,5 +1,6 @@
 """The real pipeline on a small suite: a short real clip on g1, kinematic beside GMR's output for
-it (an `external` entry). Local run, a second local run (determinism), a Ray run (same rows)."""
+it (an `external` entry). Local run, a second local run (determinism), a Ray run (same rows); and
+the Ray backend's failure isolation with stand-in jobs (one local Ray with 2 CPUs for both)."""
 
 from __future__ import annotations
 
@@ -104,9 +105,54 @@ def test_same_suite_twice_gives_identical_metrics(first, suite, tmp_path):
     assert _differences(_metrics(again), _metrics(df)) == []
 
 
-def test_ray_backend_gives_the_same_rows(first, suite, tmp_path):
-    pytest.importorskip("ray")
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """One local Ray with 2 CPUs for both Ray tests (the runner uses a Ray already started)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_backend_gives_the_same_rows(first, suite, tmp_path, ray_cluster):
     _, df = first
     ray_df = _run(suite, tmp_path / "ray", "--backend", "ray")
     assert len(ray_df) == len(df)
     assert _differences(_metrics(ray_df), _metrics(df)) == []
+
+
+def test_ray_backend_isolates_failures_like_local(tmp_path, ray_cluster):
+    """Stand-in jobs: the same rows on both backends, a raising job and a hung one (timeout)."""
+    import test_runner_fakes
+    from test_runner_fakes import fake_execute, register_fake_method
+
+    from bench import runner
+    from bench.suite import load_suite, resolve_clips
+
+    register_fake_method()
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    for name in ("ok_a", "ok_b", "raise_c", "hang_d"):
+        (clips / f"{name}.bvh").write_text(f"HIERARCHY {name}\n")
+    (tmp_path / "s.toml").write_text('clips = ["clips"]\nrobots = ["g1"]\ntimeout_s = 3\nmethods = ["fake"]\n')
+    suite = load_suite(tmp_path / "s.toml")
+    jobs, _ = runner.expand_jobs(suite, resolve_clips(suite, []), tmp_path / "out", version="t")
+    local, remote = {}, {}
+    runner.run_jobs(jobs, lambda j, r: local.setdefault(j.run_key, r), execute=fake_execute, workers=2)
+    ray_cluster.cloudpickle.register_pickle_by_value(test_runner_fakes)  # Ray workers cannot import tests/
+    try:
+        runner.run_jobs(
+            jobs, lambda j, r: remote.setdefault(j.run_key, r), execute=fake_execute, workers=2, backend="ray"
+        )
+    finally:
+        ray_cluster.cloudpickle.unregister_pickle_by_value(test_runner_fakes)
+    assert ray_cluster.is_initialized()  # a Ray the runner did not start is left running
+    assert set(local) == set(remote) == {j.run_key for j in jobs}
+    strip = lambda row: {k: v for k, v in row.items() if not is_timing(k)}  # noqa: E731
+    for key in local:
+        lo, re = strip(local[key]), strip(remote[key])
+        if lo["clip"].startswith("hang"):  # both time out, each in its backend's words
+            assert lo["status"] == re["status"] == "failed" and "timed out after 3 s" in re["error"]
+            continue
+        assert lo == re
+    assert [remote[j.run_key]["status"] for j in jobs if j.clip.startswith(("raise", "hang"))] == ["failed"] * 2
