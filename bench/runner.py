@@ -162,6 +162,7 @@ def expand_jobs(
         cfg = method_registry.make_config(method, dict(m.overrides))
         configs[m.label] = _plain(method_registry.config_dict(cfg))
     replay = dict(suite.replay)
+    _check_replay_settings(replay, suite.source)
     jobs: list[Job] = []
     for clip_path in clip_paths:
         clip_path = Path(clip_path)
@@ -233,6 +234,24 @@ def expand_jobs(
                     )
                 )
     return jobs, notes
+
+
+def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
+    """[replay] keys are bench.replay.replay keyword arguments, plus rrd and timeseries (bools)."""
+    import inspect
+
+    from bench.replay import replay
+
+    params = inspect.signature(replay).parameters
+    allowed = {n for n, p in params.items() if p.kind == p.KEYWORD_ONLY and n not in ("human", "rrd_path")}
+    for key, value in settings.items():
+        if key in ("rrd", "timeseries"):
+            if not isinstance(value, bool):
+                raise BadInput(f"[replay] {key} must be true or false", source)
+        elif key not in allowed:
+            raise BadInput(
+                f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
+            )
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

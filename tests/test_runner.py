@@ -140,3 +140,14 @@ def test_workers_keep_their_clip_and_robot(tmp_path, fake_method):
     # ... and a second worker starts on clip b rather than building clip a's problem too
     assert pending[runner.pick_next(pending, None, {a})].clip == "b"
     assert runner.pick_next(pending[:1], None, {a}) == 0
+
+
+def test_unknown_replay_setting_is_bad_input_before_any_run(tmp_path, fake_method):
+    from bench.errors import BadInput
+
+    with pytest.raises(BadInput, match="unknown \\[replay\\] setting 'hold'.*hold_s"):
+        _jobs(tmp_path, ["a"], methods="[methods.fake]\n[replay]\nhold = 1.0")
+    assert _jobs(tmp_path, ["a"], methods="[methods.fake]\n[replay]\nhold_s = 0.5\nrrd = false")[0].replay == {
+        "hold_s": 0.5,
+        "rrd": False,
+    }

@@ -41,7 +41,8 @@ def run(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BadInput("--out exists and is not a directory", out)
-    out.mkdir(parents=True, exist_ok=True)
+    for sub in ("rows", "motions", "rrd", "plots"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
     version = runner.code_version()
     jobs, notes = runner.expand_jobs(spec, clip_paths, out, version)
     done = results.done_keys(out) if resume else set()
