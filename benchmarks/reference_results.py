@@ -1,6 +1,7 @@
 """Regenerate results/README.md: the default suite's comparison table on the public clips.
 
     python benchmarks/reference_results.py [--clips DIR] [--out runs/reference] [--workers N]
+    python benchmarks/reference_results.py --from-dir RUN_DIR     # tables of a finished run only
 
 Runs `mimicbench run` (resuming into --out, so an interrupted regeneration goes on where it
 stopped; give a fresh --out to redo everything), then writes results/README.md with the machine,
@@ -26,14 +27,18 @@ def main() -> int:
     ap.add_argument("--out", default=str(REPO / "runs" / "reference"))
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--readme", default=str(REPO / "results" / "README.md"))
+    ap.add_argument("--from-dir", default=None, help="write the README from this finished run directory")
     args = ap.parse_args()
+    if args.from_dir:
+        args.out = args.from_dir
     cmd = ["mimicbench", "run", "--suite", "default", "--clips", args.clips, "--out", args.out]
     if args.workers:
         cmd += ["--workers", str(args.workers)]
     t0 = time.monotonic()
-    res = subprocess.run(cmd)
-    if res.returncode != 0:
-        return res.returncode
+    if not args.from_dir:
+        res = subprocess.run(cmd)
+        if res.returncode != 0:
+            return res.returncode
     wall = time.monotonic() - t0
 
     from bench.compare import compare_table, format_table
@@ -52,10 +57,10 @@ def main() -> int:
         + (" with uncommitted changes" if git.get("dirty") else ""),
         f"- versions: mujoco {v.get('mujoco')}, pin {v.get('pin')}, clarabel {v.get('clarabel')}, "
         f"example-robot-data {v.get('example-robot-data')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}",
-        f"- clips: the {table['clip'].nunique()} clips of `../shared/clips` (see its PROVENANCE.md); "
+        f"- clips ({table['clip'].nunique()}): {', '.join(dict.fromkeys(table['clip']))}; "
         f"robots {', '.join(dict.fromkeys(table['robot']))}; {len(table)} runs: "
         + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("ok", "not_converged", "infeasible", "failed")),
-        f"- wall time of this regeneration: {wall:.0f} s with {meta['workers']} workers "
+        f"- wall time of the suite run: {meta.get('elapsed_s', wall):.0f} s with {meta['workers']} workers "
         f"({meta.get('already_done', 0)} runs were already done in the run directory)",
         "",
         "Regenerate with `python benchmarks/reference_results.py --out FRESH_DIR` "
