@@ -16,9 +16,9 @@ FAST = "cmu_05_06_dance_pirouettes_jete_fast.bvh"
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "upstream, not the replay: the kinematic plan of this clip starts in a posture that pushes "
-        "Talos' upper arms into its torso and ends by jumping to the rest posture in one frame; "
-        "G1's leg PD gains let the standing robot rock backwards and tip (see the replay report)"
+        "upstream, not the replay: with the legs' kd = 0.4 x effort both robots rock backwards and "
+        "tip under this clip's upper-body motion (kd x 3 keeps them up), and the kinematic plan ends "
+        "by jumping to the rest posture in one frame (Talos: 16x its velocity limit)"
     ),
 )
 @pytest.mark.parametrize("robot", ["talos", "g1"])
