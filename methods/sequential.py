@@ -50,14 +50,14 @@ class Config:
     smooth_weight: float = 1e-6  # s^4: weight of a correction's acceleration against its size
     keep_position_limits: bool = False  # stages 2 and 3 also keep q within its limits
     rest_ends: bool = True  # q = q_start / q_end with qd = qdd = 0 at the ends (eq. 3)
-    margin: float = 2e-3  # stages aim at (1 - margin) x limit, so the plan check sees <= 1
+    margin: float = 2e-3  # stages impose (1 - margin) x limit and accept up to (1 - margin / 2) x limit
     check_rate_hz: float = 1000.0  # the torque (and position) grid, as the plan check samples
     torque_knot_spacing_s: float = 0.0  # knots of the torque stage's correction (0: every frame)
     active_fraction: float = 0.7  # torque rows enter the QP from this fraction of the limit
     slack_weight: float = 10.0  # initial price of torque-limit excess (per unit of ratio), x10 as needed
     damping: float = 1e-2  # initial Levenberg-Marquardt damping of the torque SQP (x the Hessian)
     max_iterations: int = 60  # torque SQP iterations (accepted steps and rejections)
-    max_refinements: int = 12  # velocity stage: rounds of adding constraint times
+    max_refinements: int = 20  # velocity stage: rounds of adding constraint times
     step_tol: float = 1e-5  # rad: the torque SQP has converged when no coefficient moves more,
     objective_tol: float = 1e-4  # or a step would lower the merit by less than this fraction
     tolerance: float = 1e-6  # a stage meets its limit when its ratio <= 1 + tolerance
@@ -177,31 +177,38 @@ def report(
 
 
 class Target(NamedTuple):
-    """What a stage stays close to: the previous stage's values and accelerations at the frames."""
+    """What a stage stays close to: the previous stage's values and accelerations at the frames
+    (with the basis' design matrices there, B0 and B2, reused by every evaluation)."""
 
     times: np.ndarray
     q: np.ndarray  # [N, J]
     qdd: np.ndarray  # [N, J]
     weight: float
+    B0: sp.csr_matrix
+    B2: sp.csr_matrix
 
 
 def target(basis: SplineBasis, coefs: np.ndarray, times: np.ndarray, weight: float) -> Target:
-    return Target(times, basis.design(times, 0) @ coefs, basis.design(times, 2) @ coefs, weight)
+    B0, B2 = basis.design(times, 0), basis.design(times, 2)
+    return Target(times, B0 @ coefs, B2 @ coefs, weight, B0, B2)
 
 
 def objective(basis: SplineBasis, coefs: np.ndarray, tgt: Target) -> float:
     """sum_n ||q(t_n) - q_prev(t_n)||^2 + w ||qdd(t_n) - qdd_prev(t_n)||^2 over the joints."""
-    r0 = basis.design(tgt.times, 0) @ coefs - tgt.q
-    r2 = basis.design(tgt.times, 2) @ coefs - tgt.qdd
+    r0 = tgt.B0 @ coefs - tgt.q
+    r2 = tgt.B2 @ coefs - tgt.qdd
     return float(np.sum(r0**2) + tgt.weight * np.sum(r2**2))
 
 
 def _quadratic(space: SplineBasis, basis: SplineBasis, coefs: np.ndarray, tgt: Target):
     """The objective at coefs + (a curve of `space` with coefficients x), per joint:
     1/2 x'Hx + g[:, j]'x + const (H shared by the joints)."""
-    B0, B2 = space.design(tgt.times, 0), space.design(tgt.times, 2)
-    r0 = basis.design(tgt.times, 0) @ coefs - tgt.q
-    r2 = basis.design(tgt.times, 2) @ coefs - tgt.qdd
+    if space is basis:
+        B0, B2 = tgt.B0, tgt.B2
+    else:
+        B0, B2 = space.design(tgt.times, 0), space.design(tgt.times, 2)
+    r0 = tgt.B0 @ coefs - tgt.q
+    r2 = tgt.B2 @ coefs - tgt.qdd
     H = sp.csc_matrix(2.0 * (B0.T @ B0 + tgt.weight * (B2.T @ B2)))
     g = 2.0 * (B0.T @ r0 + tgt.weight * (B2.T @ r2))
     return H, np.asarray(g)
@@ -233,13 +240,16 @@ def limit_velocity(
     zero = np.zeros_like(prev)
     H, g = _quadratic(basis, basis, zero, tgt)
     E, e = _ends(basis, basis, zero, problem)
-    bound = (1.0 - config.margin) * lim.qd_max
+    bound = (1.0 - config.margin) * lim.qd_max  # what the QP imposes at its constraint times
+    accept = (1.0 - 0.5 * config.margin) * lim.qd_max  # what an extremum between them may reach
     ext_times, _ = velocity_extrema(basis, prev)
+    bp = basis.breakpoints
+    base_pts = np.concatenate([bp, 0.5 * (bp[1:] + bp[:-1])])
     grid = check_times(basis, config.check_rate_hz)
     out = np.array(prev, dtype=float)
     iterations, rounds, converged, message = 0, 0, True, ""
     for j, name in enumerate(problem.joint_names):
-        pts = np.unique(ext_times[:, j])
+        pts = np.unique(np.concatenate([base_pts, ext_times[:, j]]))
         pos_pts = np.unique(np.concatenate([problem.times, basis.breakpoints]))
         for r in range(config.max_refinements + 1):
             rounds = max(rounds, r + 1)
@@ -266,7 +276,7 @@ def limit_velocity(
                 break
             out[:, j] = sol.x
             t_ext, qd_ext = velocity_extrema(basis, out[:, j])
-            new_pts = t_ext[np.abs(qd_ext[:, 0]) > bound[j] * (1.0 + 1e-9), 0]
+            new_pts = t_ext[np.abs(qd_ext[:, 0]) > accept[j], 0]
             new_pos = np.zeros(0)
             if config.keep_position_limits:
                 qg = basis.spline(out[:, j])(grid)
@@ -417,7 +427,8 @@ def limit_torque(
     space = basis.coarser(step_frames) if step_frames > 1 else basis
     n = space.n_coef
     nx = n * J
-    bound = 1.0 - config.margin
+    bound = 1.0 - config.margin  # what the QP imposes at its rows
+    feasible = 1.0 - 0.5 * config.margin  # what the curve may reach anywhere on the grid when done
     tgt = target(basis, prev, problem.times, config.smooth_weight)
     grid = check_times(basis, config.check_rate_hz)
     at_bp = np.zeros(len(grid), dtype=bool)
@@ -439,6 +450,11 @@ def limit_torque(
         return signed, peaks, _excess(ratio, bound), float(ratio.max())
 
     signed, peaks, excess, peak = assess(coefs)
+
+    def to_basis(x: np.ndarray) -> np.ndarray:
+        step = x.reshape(J, n).T
+        return step if space is basis else basis.refit(space, step)
+
     merit = objective(basis, coefs, tgt) + rho * excess
     iterations, converged, message, max_rows, qp_time = 0, False, "", 0, 0.0
     eye = sp.identity(n, format="csc")
@@ -485,11 +501,11 @@ def limit_torque(
             continue
         message = ""
         x = sol.x[:nx]
-        trial = coefs + basis.refit(space, x.reshape(J, n).T)
+        trial = coefs + to_basis(x)
         # every grid point over the bound is a row, so the model's excess is the merit's
         predicted = merit - (objective(basis, trial, tgt) + rho * _excess(lin.ratio + lin.G @ x, bound))
         negligible = predicted <= config.objective_tol * merit or float(np.max(np.abs(x))) < config.step_tol
-        if negligible and peak <= bound + 1e-4:  # feasible, and no step would gain much: done
+        if negligible and peak <= feasible:  # within the limit, and no step would gain much: done
             converged = True
             break
         if negligible and lam <= 0.1:  # stationary with excess left
@@ -510,7 +526,7 @@ def limit_torque(
             qp_time += soc.solve_time_s
             if soc.status in ("solved", "almost_solved"):
                 x2 = soc.x[:nx]
-                trial2 = coefs + basis.refit(space, x2.reshape(J, n).T)
+                trial2 = coefs + to_basis(x2)
                 s_signed, s_peaks, s_excess, s_peak = assess(trial2)
                 merit2 = objective(basis, trial2, tgt) + rho * s_excess
                 if merit2 <= merit - 0.1 * predicted:

@@ -115,9 +115,9 @@ def test_velocity_stage_meets_its_limit_everywhere(arm):
     assert p2.max_velocity_ratio >= 1.0 - 2 * config.margin  # it binds, it is not overdone
     assert rep2.max_velocity_ratio >= p2.max_velocity_ratio - 1e-9  # exact extrema >= 1 kHz samples
     assert_rest_ends(problem, basis, c2)
-    # dense check beyond the plan check's grid: 20 kHz
+    # dense check beyond the plan check's grid, 20 kHz: the stage accepts up to (1 - margin / 2)
     x = np.linspace(basis.t_start, basis.t_end, 30001)
-    assert np.max(np.abs(basis.spline(c2)(x, nu=1)) / problem.limits.qd_max) <= 1.0 - config.margin + 1e-9
+    assert np.max(np.abs(basis.spline(c2)(x, nu=1)) / problem.limits.qd_max) <= 1.0 - 0.5 * config.margin
 
 
 def test_torque_stage_meets_its_limit(arm):
