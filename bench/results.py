@@ -55,6 +55,24 @@ def write_atomic(path: Path, data: bytes) -> Path:
     return path
 
 
+PARTIAL_PATTERNS = ("rows/*.tmp", "rows/.*.tmp", "motions/*.tmp.npz", "rrd/.*.partial.rrd", "series/.*.partial.npz")
+
+
+def clean_partials(out_dir: Path) -> list[Path]:
+    """Remove files a killed run left half-written (their runs have no row, so they are redone)."""
+    removed = []
+    for pattern in PARTIAL_PATTERNS:
+        for path in Path(out_dir).glob(pattern):
+            with contextlib.suppress(OSError):
+                path.unlink()
+                removed.append(path)
+    for path in Path(out_dir).glob(".*.tmp"):  # runs.parquet / runs.csv / meta.json temporaries
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
 def write_json(path: Path, obj: Any) -> Path:
     return write_atomic(path, (json.dumps(to_jsonable(obj), indent=1, sort_keys=False) + "\n").encode())
 

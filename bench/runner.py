@@ -83,9 +83,21 @@ def file_sha256(path: str | Path) -> str:
     return _hash_cache[key]
 
 
+# sources that shape tables and reports but not a run's numbers or files: editing them keeps results
+_NOT_RESULTS = (
+    "bench/suites/",
+    "bench/commands/",
+    "bench/cli.py",
+    "bench/compare.py",
+    "bench/report.py",
+    "bench/snapshots.py",
+)
+
+
 def code_version() -> str:
-    """Package version + a hash of the source that decides results (bench/ and methods/ code,
-    bench's data files), so any edit gives new run keys; the git commit goes into meta.json.
+    """Package version + a hash of the source that decides results (bench/ and methods/ code and
+    data files, less the presentation modules in _NOT_RESULTS), so an edit that can change a run
+    gives new run keys; the git commit goes into meta.json.
     `$MIMICBENCH_CODE_VERSION` replaces it (to keep results across edits known not to matter)."""
     pinned = os.environ.get("MIMICBENCH_CODE_VERSION")
     if pinned:
@@ -105,7 +117,7 @@ def code_version() -> str:
         files += [p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".json") and p.is_file()]
     for p in sorted(files):
         rel = p.relative_to(REPO_ROOT).as_posix()
-        if rel.startswith("bench/suites/") or "__pycache__" in rel:
+        if rel.startswith(_NOT_RESULTS) or "__pycache__" in rel:
             continue
         digest.update(rel.encode() + b"\0" + p.read_bytes() + b"\0")
     return f"{pkg}+{digest.hexdigest()[:12]}"

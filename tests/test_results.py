@@ -82,3 +82,24 @@ def test_columns_follow_the_contract_and_parquet_equals_csv(tmp_path):
     assert csv["plan_max_torque_ratio"].tolist()[0] == 1.25 and math.isnan(csv["plan_max_torque_ratio"].tolist()[1])
     assert csv["run_key"].tolist() == pq["run_key"].tolist()
     assert results.read_table(tmp_path)["run_key"].tolist() == ["k1", "k2"]
+
+
+def test_partial_files_of_a_killed_run_are_cleaned(tmp_path):
+    for rel in (
+        "rows/.k.json.1.tmp",
+        "motions/a.npz.tmp.npz",
+        "rrd/.a.partial.rrd",
+        "series/.a.partial.npz",
+        ".runs.parquet.x.tmp",
+    ):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_bytes(b"half")
+    for rel in ("rows/k.json", "motions/a.npz", "rrd/a.rrd", "series/a.npz"):
+        (tmp_path / rel).write_bytes(b"{}")
+    assert len(results.clean_partials(tmp_path)) == 5
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()) == [
+        "motions/a.npz",
+        "rows/k.json",
+        "rrd/a.rrd",
+        "series/a.npz",
+    ]

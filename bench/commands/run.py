@@ -43,6 +43,7 @@ def run(
         raise BadInput("--out exists and is not a directory", out)
     for sub in ("rows", "motions", "rrd", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    results.clean_partials(out)
     version = runner.code_version()
     jobs, notes = runner.expand_jobs(spec, clip_paths, out, version)
     done = results.done_keys(out) if resume else set()
