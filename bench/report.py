@@ -33,7 +33,8 @@ def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None
     for title, fn in (
         ("Torque ratio per method (plan check)", plot_torque_ratio),
         ("ZMP margin over time", plot_zmp_margin),
-        ("Seed Fig. 2: right elbow of the boxing clip (cmu_02_05 on talos)", plot_fig2),
+        ("Seed Fig. 2: right elbow of the boxing clip (cmu_02_05 on talos), alm", plot_fig2),
+        ("Right elbow of the boxing clip, every method", plot_elbow_methods),
         ("Seed Fig. 3: replay snapshots", plot_snapshots),
     ):
         try:
@@ -236,9 +237,9 @@ def _elbow(joint_names: list[str], robot: str) -> str | None:
     return hits[0] if hits else None
 
 
-def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
-    """The seed's Fig. 2: the right elbow of the boxing clip, human reference vs each method's
-    plan (re-timed where the method re-times), with the joint's position and velocity limits."""
+def plot_elbow_methods(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    """Fig. 2's joint for every method at once: the right elbow of the boxing clip, human
+    reference vs each method's plan (re-timed where the method re-times), with the limits."""
     if "motion_path" not in table.columns:
         return "skip: no motion files"
     pick = _boxing_clip(table)
@@ -296,10 +297,34 @@ def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str
     for ax in (ax_q, ax_v):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = plots_dir / f"fig2_{clip}_{robot}.png"
+    path = plots_dir / f"elbow_{clip}_{robot}.png"
     _save(fig, path)
     plt.close(fig)
     return path
+
+
+def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    """The seed's Fig. 2 (bench.figures.fig2) for the alm run of the boxing clip: q_c on the
+    clip's time, re-timed, and the optimised q, with the limits."""
+    try:
+        from bench import figures
+    except ImportError:
+        return "skip: bench.figures is not available"
+    alm = table[table["method"].astype(str) == "alm"] if "motion_path" in table.columns else table.iloc[0:0]
+    pick = _boxing_clip(alm) if len(alm) else None
+    if pick is None:
+        return f"skip: no alm run of a boxing-like clip ({FIG2_CLIP}) with a motion"
+    clip, robot = pick
+    row = alm[(alm["clip"].astype(str) == clip) & (alm["robot"].astype(str) == robot)].iloc[0]
+    from bench.clips import load_clip
+    from bench.motion import load_motion
+    from bench.reference import build_problem
+    from bench.robots import load_robot
+
+    motion, _ = load_motion(out_dir / str(row["motion_path"]))
+    problem = build_problem(load_clip(Path(str(row["clip_path"]))), load_robot(robot))
+    path = plots_dir / f"fig2_{clip}_{robot}.png"
+    return Path(figures.fig2(problem, motion, path))
 
 
 def plot_snapshots(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
@@ -321,7 +346,7 @@ def plot_snapshots(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path 
         return "skip: offscreen rendering timed out"
     if res.returncode != 0:
         last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
-        return f"skip: no offscreen rendering here (MUJOCO_GL={env['MUJOCO_GL']}: {last[:200]})"
+        return f"skip: not rendered (MUJOCO_GL={env['MUJOCO_GL']}): {last[:200]}"
     return path
 
 
