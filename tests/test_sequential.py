@@ -6,6 +6,8 @@ spline the stage returns), not only by the stage's own report.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -161,9 +163,8 @@ def test_stages_leave_a_curve_within_their_limit_unchanged():
 
 def test_gravity_above_the_limit_at_rest_is_infeasible():
     problem = arm_problem(rest=np.array([0.0, 0.0]))  # arm horizontal: shoulder needs 7.4 N·m
-    problem = Problem(
-        **{**problem.__dict__, "limits": Limits(**{**problem.limits.__dict__, "tau_max": np.array([5.0, 3.0])})}
-    )
+    weak = dataclasses.replace(problem.limits, tau_max=np.array([5.0, 3.0]))
+    problem = dataclasses.replace(problem, limits=weak)
     with pytest.raises(Infeasible, match="shoulder"):
         limit_torque(problem, *kinematic_stage(problem, Config())[:2], Config())
     result = methods.get("sequential").retarget(problem, Config())
@@ -215,3 +216,41 @@ def test_bad_order_is_bad_input():
         methods.make_config(method, ["order=torque"])
     with pytest.raises(BadInput):
         method.retarget(arm_problem(), Config(order="torque"))  # type: ignore[arg-type]
+
+
+def test_keep_position_limits_makes_the_later_stages_keep_them():
+    """An elbow limit just below where the velocity stage takes the elbow: by default stage 2
+    imposes velocity only (the excursion stays); with keep_position_limits it keeps q inside too."""
+    problem = arm_problem()
+    basis, c1, _ = kinematic_stage(problem, Config())
+    c2_free, _ = limit_velocity(problem, basis, c1, Config())
+    peak = float(basis.spline(c2_free)(np.linspace(0, problem.duration_s, 3001))[:, 1].max())
+    tight = dataclasses.replace(problem.limits, q_max=np.array([2.8, peak - 0.05]))
+    problem = dataclasses.replace(problem, limits=tight)
+    for keep in (False, True):
+        config = Config(keep_position_limits=keep)
+        c2, rep2 = limit_velocity(problem, basis, c1, config)
+        c3, rep3 = limit_torque(problem, basis, c2, config)
+        assert rep2.constraint_met and rep3.constraint_met and rep3.converged
+        pos = [plan(problem, basis, c).max_position_violation_rad for c in (c2, c3)]
+        if keep:
+            assert max(pos) <= 1e-6
+        else:
+            assert pos[0] > 0.02
+
+
+def test_real_clip_on_both_robots(clips_dir):
+    """The short Bandai wave (30 fps) through the whole pipeline: every stage converges and meets
+    its limit; the CONTRACT plan figures are the last stage's."""
+    from bench.pipeline import retarget_clip
+
+    for robot in ("talos", "g1"):
+        run = retarget_clip(clips_dir / "bandai2_wave_right_hand_normal_001.bvh", robot, "sequential")
+        assert run.result.status == "ok", run.result.message
+        stages = run.result.log["stages"]
+        assert all(s["converged"] and s["constraint_met"] for s in stages)
+        assert run.record["plan"]["max_torque_ratio"] <= 1.0
+        assert run.record["plan"]["max_torque_ratio"] <= stages[-1]["max_torque_ratio"] + 1e-9
+        if robot == "talos":  # the wave is too fast for Talos' arm: stage 1 breaks the velocity limit
+            assert stages[0]["max_velocity_ratio"] > 1.2
+            assert stages[1]["max_velocity_ratio"] <= 1.0
