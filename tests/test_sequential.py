@@ -7,6 +7,7 @@ spline the stage returns), not only by the stage's own report.
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pinocchio as pin
@@ -179,7 +180,7 @@ def test_method_result_and_log(order):
     config = methods.make_config(method, [f"order={order}"])
     result = method.retarget(problem, config)
     assert result.status == "ok", result.message
-    stages = result.log["stages"]
+    stages = json.loads(json.dumps(result.log))["stages"]  # the log is plain JSON
     assert [s["stage"] for s in stages] == ["kinematic", *order.split(",")]
     assert all(s["converged"] and s["constraint_met"] for s in stages)
     motion = result.motion
