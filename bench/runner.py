@@ -53,6 +53,7 @@ class Job:
     motion_format: str = "auto"
     fps: float | None = None
     asf: str | None = None
+    code_version: str = ""
 
     @property
     def stem(self) -> str:
@@ -206,6 +207,7 @@ def expand_jobs(
                         run_key=key,
                         replay=replay,
                         asf=str(asf) if asf else None,
+                        code_version=version,
                         **common,
                     )
                 )
@@ -242,6 +244,7 @@ def expand_jobs(
                         motion_format=e.format,
                         fps=e.fps,
                         asf=str(asf) if asf else None,
+                        code_version=version,
                         **common,
                     )
                 )
@@ -333,6 +336,7 @@ def finish_row(job: Job, row: dict) -> dict:
     tail.setdefault("source", job.source)
     tail.setdefault("clip_path", job.clip_path)
     tail.setdefault("config", json.dumps(job.config, sort_keys=True))
+    tail.setdefault("code_version", job.code_version)
     tail["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     return {**head, **tail}
 
