@@ -10,7 +10,8 @@ joints minimise sum_b w_b |log3(R_b*^T L_b(q))|^2 by damped Gauss-Newton (Levenb
 on pinocchio's frame Jacobians, chains in order (the parent chain is solved first, so a child's
 target uses the robot's own parent pose). Warm started from the previous frame, damped, with a
 faint pull towards the T-pose so that redundant directions at singular postures (a straight or
-hanging arm) do not drift. Joint limits are NOT applied: q_c is the human's target.
+hanging arm) do not drift. Joint limits are not imposed (q_c is the human's target); a soft
+penalty only picks, among IK solutions that fit the human about equally, the one within them.
 """
 
 from __future__ import annotations
@@ -42,7 +43,6 @@ class JointSolution(NamedTuple):
     q: np.ndarray  # [T, J]
     residual_rad: np.ndarray  # [T] RMS orientation error over the bones
     iterations: int
-    branch_switches: int = 0  # frames where a chain moved to another IK branch (limits)
 
 
 def effective_parent(bone: str, bound: set[str]) -> str | None:
@@ -88,25 +88,20 @@ def solve_joints(
     max_iterations: int = 5,
     first_iterations: int = 200,
     tol: float = 1e-5,
-    switch_margin: float = 0.05,
-    cooldown: int = 8,
     smooth: float = 3e-3,
+    limit_weight: float = 0.1,
 ) -> JointSolution:
     """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init.
 
-    Each frame minimises w |orientation error|^2 + `smooth` |q - q_prev|^2 (+ `prior` |q - q_T|^2):
-    the smoothness term costs ~smooth/sigma^2 of a frame's motion where the chain's Jacobian has
-    singular value sigma ~ 1 (1e-4 rad at 120 fps), and stops the spin of aligned axes near a
-    singular posture (a hanging arm on a ZXZ shoulder, a straight elbow), where sigma -> 0.
-
-    With limits given, a chain whose solution leaves them by more than `switch_margin` rad is
-    also solved from other starts (each joint shifted by 2 pi towards its range -- the same
-    rotation --, the warm start clipped into the limits, the T-pose), and the candidate with the
-    least squared orientation error + squared limit excess is kept when it beats the tracked one
-    by `switch_margin`^2 (a chain whose search found nothing better waits `cooldown` frames
-    before searching again): of the IK branches that fit the human about as well (a ZXZ shoulder
-    reaches every arm direction twice) the reference takes the one the robot can reach. A switch
-    is a jump in q_c, which is what the robot would have to do anyway.
+    Each frame minimises sum_b w_b |orientation error_b|^2 + `smooth` |q - q_prev|^2
+    + `limit_weight` |excess over [q_min, q_max]|^2 (+ `prior` |q - q_T|^2):
+    - the smoothness term costs ~smooth/sigma^2 of a frame's motion where the chain's Jacobian
+      has singular value sigma ~ 1 (1e-4 rad at 120 fps), and damps the spin of aligned axes near
+      a singular posture (a hanging arm on a ZXZ shoulder, a straight elbow), where sigma -> 0;
+    - the soft limit term steers the solution, continuously, towards the IK branch the robot can
+      reach (a ZXZ shoulder reaches every arm direction twice; an angle and its 2 pi twin are the
+      same rotation) when both fit the human about as well; q_c still leaves the limits wherever
+      the human does (by ~1/(1 + limit_weight) of the way for a well-conditioned joint).
     """
     data = model.createData()
     T = len(next(iter(rel.values())))
@@ -114,57 +109,28 @@ def solve_joints(
     out = np.empty((T, model.nq))
     residual = np.empty(T)
     total = 0
-    limited = q_min is not None and q_max is not None
-    switches = 0
-    next_try = [0] * len(tasks)  # after a failed search, a chain waits `cooldown` frames
+    limited = q_min is not None and q_max is not None and limit_weight > 0
     for t in range(T):
         sq = 0.0
-        for c, chain in enumerate(tasks):
+        for chain in tasks:
             idx = chain.idx
             limit = first_iterations if t == 0 else max_iterations
-            q, r2, its = _lm(model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0)
+            soft = (limit_weight, q_min[idx], q_max[idx]) if limited else None
+            q, r2, its = _lm(
+                model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0, soft
+            )
             total += its
-            if limited:
-                lo, hi = q_min[idx], q_max[idx]
-                excess = _excess(q[idx], lo, hi)
-                if np.max(excess) > switch_margin and t >= next_try[c]:
-                    best = (r2 + float(excess @ excess), q, r2)
-                    for start in _starts(q, idx, lo, hi, q_tpose):
-                        qc, r2c, its = _lm(model, data, chain, rel, t, start, q_tpose, 30, damping, prior, tol)
-                        total += its
-                        ex = _excess(qc[idx], lo, hi)
-                        score = r2c + float(ex @ ex)
-                        if score < best[0] - switch_margin**2:
-                            best = (score, qc, r2c)
-                    if best[1] is not q:
-                        switches += 1
-                    else:
-                        next_try[c] = t + cooldown
-                    q, r2 = best[1], best[2]
             sq += r2
         out[t] = q
         residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
-    return JointSolution(out, residual, total, switches)
+    return JointSolution(out, residual, total)
 
 
-def _excess(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    return np.maximum(q - hi, lo - q).clip(min=0.0)
-
-
-def _starts(q: np.ndarray, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray, q_tpose: np.ndarray):
-    wrapped = q.copy()
-    mid = 0.5 * (lo + hi)
-    wrapped[idx] = q[idx] - 2 * np.pi * np.round((q[idx] - mid) / (2 * np.pi))
-    clipped = q.copy()
-    clipped[idx] = np.clip(q[idx], lo, hi)
-    tpose = q.copy()
-    tpose[idx] = q_tpose[idx]
-    return wrapped, clipped, tpose
-
-
-def _lm(model, data, chain: ChainTask, rel, t: int, q0, q_tpose, iterations, damping, prior, tol, smooth=0.0):
-    """Levenberg-Marquardt on one chain from q0 (+ smooth |q - q0|^2); returns (q, squared
-    orientation residual, iterations)."""
+def _lm(
+    model, data, chain: ChainTask, rel, t: int, q0, q_tpose, iterations, damping, prior, tol, smooth=0.0, soft=None
+):
+    """Levenberg-Marquardt on one chain from q0 (+ smooth |q - q0|^2, + w |limit excess|^2 with
+    soft = (w, lo, hi)); returns (q, squared orientation residual, iterations)."""
     q = q0.copy()
     anchor = q0[chain.idx].copy()
     idx = chain.idx
@@ -176,6 +142,11 @@ def _lm(model, data, chain: ChainTask, rel, t: int, q0, q_tpose, iterations, dam
         r, J = _residual(model, data, chain, rel, t)
         H = J.T @ J + (damping + prior + smooth) * eye
         g = J.T @ r + prior * (q[idx] - q_tpose[idx]) + smooth * (q[idx] - anchor)
+        if soft is not None:
+            w, lo, hi = soft
+            over = np.maximum(q[idx] - hi, 0.0) + np.minimum(q[idx] - lo, 0.0)
+            H[np.diag_indices_from(H)] += w * (over != 0)
+            g = g + w * over
         dq = -np.linalg.solve(H, g)
         step = np.max(np.abs(dq))
         if step > 0.5:
