@@ -32,10 +32,10 @@ def main() -> None:
     ap.add_argument("--clips", type=Path, default=Path(default))
     ap.add_argument("--robots", default="talos,g1")
     args = ap.parse_args()
-    print(
-        "| clip | robot | frames | status | max_torque_ratio | max_velocity_ratio | pos. viol. rad | keypoint_rmse_m | joint_rmse_rad | ref ms/frame | kin ms/frame |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    cols = ["clip", "robot", "frames", "status", "max_torque_ratio", "max_velocity_ratio", "pos. viol. rad",
+            "keypoint_rmse_m", "joint_rmse_rad", "ref ms/frame", "kin ms/frame"]  # fmt: skip
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
     for path, asf in clips(args.clips):
         frames = load_clip(path, asf=asf).frames
         for robot in args.robots.split(","):
