@@ -19,8 +19,9 @@ from scipy.spatial.transform import Rotation
 
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
+from bench.ik import Keypoints
 from bench.problem import KEYPOINTS, Limits
-from bench.reference import anatomical_frames, build_problem, reference_joints, reference_keypoints
+from bench.reference import anatomical_frames, build_problem, reference_joints, reference_keypoints, retarget_spec
 
 
 def _inertial(m=1.0):
@@ -264,3 +265,55 @@ def test_a_robot_without_retarget_table_is_bad_input(toy, clip):
     bare = SimpleNamespace(**{**toy.__dict__, "spec": SimpleNamespace(retarget={})})
     with pytest.raises(BadInput, match="retarget"):
         reference_joints(human, bare)
+
+
+def _subsampled(path, step, asf=None):
+    from bench.clips import load_clip
+
+    human = load_clip(path, asf=asf)
+    return dataclasses.replace(
+        human,
+        times=human.times[::step],
+        local_rotations=human.local_rotations[::step],
+        global_rotations=human.global_rotations[::step],
+        positions=human.positions[::step],
+        end_sites={k: v[::step] for k, v in human.end_sites.items()},
+        fps=human.fps / step,
+    )
+
+
+@pytest.mark.parametrize("robot", ["talos", "g1"])
+def test_bvh_and_asf_amc_of_one_trial_give_the_same_reference(clips_dir, asfamc_dir, robot):
+    """CMU 02_05 as MotionBuilder BVH and as the original ASF/AMC: other local axes, other zero
+    pose conventions, other skeleton (the BVH drops the thorax bone); the same q_c."""
+    from bench.robots import load_robot
+
+    rob = load_robot(robot)
+    bvh = _subsampled(clips_dir / "cmu_02_05_punch_strike.bvh", 6)
+    amc = _subsampled(asfamc_dir / "02_05.amc", 6, asf=asfamc_dir / "02.asf")
+    n = min(bvh.frames, amc.frames)
+    qb = reference_joints(bvh, rob).q[:n]
+    qa = reference_joints(amc, rob).q[:n]
+    diff = np.abs(qb - qa)
+    assert np.median(diff) < 0.05, np.median(diff, axis=0)
+    elbow = rob.upper_joint_names.index("arm_right_4_joint" if robot == "talos" else "right_elbow_joint")
+    assert np.corrcoef(qb[:, elbow], qa[:, elbow])[0, 1] > 0.98
+
+
+@pytest.mark.parametrize("robot", ["talos", "g1"])
+def test_bandai_wave_raises_the_right_hand_only(clips_dir, robot):
+    """Bandai's zero pose is not a T-pose (bones along local X, large constant rotations): the
+    anatomical frames must still make the robot wave with its right hand, the left one hanging."""
+    from bench.robots import load_robot
+
+    rob = load_robot(robot)
+    human = _subsampled(clips_dir / "bandai2_wave_right_hand_normal_001.bvh", 1)
+    q = reference_joints(human, rob).q
+    spec_frames = {s.keypoint: s.robot for s in retarget_spec(rob).scale}
+
+    pts = {k: Keypoints(rob.upper_model, [f[0], f[-1]]).trajectory(q) for k, f in spec_frames.items() if k != "head"}
+    right_lift = pts["right_hand"][:, 1, 2] - pts["right_hand"][:, 0, 2]  # hand height above the shoulder
+    left_lift = pts["left_hand"][:, 1, 2] - pts["left_hand"][:, 0, 2]
+    assert right_lift[0] < -0.2 and left_lift[0] < -0.2  # both arms hang at the start
+    assert right_lift.max() > 0.1  # the right hand goes above the shoulder
+    assert left_lift.max() < -0.2  # the left one never does
