@@ -18,6 +18,7 @@ The job function (`execute`, default `bench.runjob.execute`) returns a flat dict
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -217,6 +218,10 @@ def expand_jobs(
                 if found is None:
                     notes.append(f"{e.label}: no motion file for {cid} on {robot} in {e.folder}")
                     continue
+                if e.robots is None and found.parent.resolve() == Path(e.folder).resolve():
+                    made_for = _robot_of(found, e.format, e.fps)
+                    if made_for is not None and made_for != robot:
+                        continue  # another robot's file: not a run of this one
                 config = {"format": e.format, "fps": e.fps, "file": Path(found).name}
                 key = make_run_key(
                     {
@@ -249,6 +254,17 @@ def expand_jobs(
                     )
                 )
     return jobs, notes
+
+
+@functools.cache
+def _robot_of(path: Path, fmt: str, fps: float | None) -> str | None:
+    """The robot a motion file is for, as the importer reads it (None when it cannot tell)."""
+    try:
+        from bench.importers import load_motion_file
+
+        return str(load_motion_file(path, fmt, None, fps).robot)
+    except Exception:  # noqa: BLE001 - undecided: the run itself will report the problem
+        return None
 
 
 def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:

@@ -22,7 +22,9 @@ A suite is a TOML file, `bench/suites/<name>.toml` or any user file:
     label = "gmr"
     folder = "../peers/gmr"                               # files matched to clips by name
     format = "auto"                                       # auto|npz|gmr|csv|mjlab
-    robots = ["g1"]                                       # default: the suite's robots
+    robots = ["g1"]                                       # default: the suite's robots that
+                                                          # the file is for (folder/<robot>/, or
+                                                          # the robot the importer reads in it)
     fps = 30                                              # only for formats without a frame rate
 
 `methods = ["kinematic", "alm"]` (a plain list) is accepted too. Relative paths resolve against

@@ -151,3 +151,27 @@ def test_unknown_replay_setting_is_bad_input_before_any_run(tmp_path, fake_metho
         "hold_s": 0.5,
         "rrd": False,
     }
+
+
+def test_external_files_run_on_the_robot_they_are_for(clips_dir):
+    """The shared GMR outputs are G1 motions: with talos and g1 in the suite they make g1 runs only."""
+    from bench.paths import REPO_ROOT
+    from bench.suite import parse_suite
+
+    peers = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+    if not peers.is_dir():
+        pytest.skip("no shared GMR outputs")
+    suite = parse_suite(
+        {
+            "clips": ["cmu_02_05", "cmu_02_06"],
+            "robots": ["talos", "g1"],
+            "methods": ["kinematic"],
+            "external": [{"label": "gmr", "folder": str(peers)}],
+        },
+        None,
+    )
+    jobs, notes = runner.expand_jobs(suite, resolve_clips(suite, [clips_dir]), Path("/nonexistent"), version="t")
+    ext = [(j.clip, j.robot, Path(j.motion_file).name) for j in jobs if j.source == "external"]
+    assert ext == [("cmu_02_05_punch_strike", "g1", "cmu_02_05_punch_strike.pkl")]
+    assert len([j for j in jobs if j.label == "kinematic"]) == 4
+    assert any("no motion file for cmu_02_06" in n for n in notes)
