@@ -8,8 +8,12 @@ A `Job` is everything one run needs, picklable. `expand_jobs` turns a suite into
   models and caches load once per worker. Each run has a deadline; a worker past it is killed
   (SIGKILL) and replaced, and the run becomes a `failed` row. A worker that dies (segfault,
   os._exit, out of memory) costs its run only. Workers die with the parent (PR_SET_PDEATHSIG).
-- `ray`: the same runs as Ray tasks (one CPU each) on `ray_address`, or on a local Ray started
-  for the run with `workers` CPUs. Hung tasks are cancelled with force.
+- `ray`: the same runs as Ray tasks (one CPU each) on `ray_address` (e.g. `auto`, or
+  `ray://head:10001`), on the Ray this process already started, or on a local Ray started for the
+  run with `workers` CPUs. Hung tasks are cancelled with force. On a multi-node cluster every node
+  needs mimicbench installed and must see the clip files and the run directory at the same paths
+  (a shared file system): tasks read the clips and write motions/, rrd/ and series/ themselves;
+  the rows come back to this process, which writes them.
 
 The job function (`execute`, default `bench.runjob.execute`) returns a flat dict of metrics with
 `status`; any exception it raises becomes a `failed` row with a one-line `error`.
