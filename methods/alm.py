@@ -44,7 +44,7 @@ CERTIFY_Q_TOL = 1e-6  # rad
 class Config:
     gradient: Literal["analytic", "fd"] = "analytic"
     knot_dt: float = 0.04  # s between B-spline knots
-    constraint_per_knot: int = 3  # constraint samples per knot interval (before refinement)
+    constraint_per_knot: int = 6  # constraint samples per knot interval (before refinement)
     retime_safety: float = 1.0  # Algorithm 1 bound: safety * qd_max
     lead_s: float | None = None  # lead-in/out from/to the rest postures, s (None: from the distance)
     lead_min_s: float = 0.5
@@ -65,7 +65,8 @@ class Config:
     inner_rtol: float = 1e-4  # inner loop stops when the merit falls by less than rtol merit + atol
     inner_atol: float = 1e-10  # (the merit is a mean of rad^2: 1e-10 is (1e-5 rad)^2)
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
-    near_active: float = 0.1  # rows this close to their (normalised) limit join the GN model
+    q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
+    near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
 
 
 class _Sampling(NamedTuple):
@@ -316,8 +317,10 @@ def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
         big = np.abs(dx).max()
         if big > cfg.max_step_rad:
             dx *= cfg.max_step_rad / big
+        if cfg.q_bounds == "project":  # stay in the coefficient box: the step ends on its faces
+            dx = np.clip(x + dx, solver.lo_x, solver.hi_x) - x
         pred = -0.5 * float(grad @ dx)
-        if pred < cfg.inner_rtol * merit + cfg.inner_atol:
+        if pred < cfg.inner_rtol * L + cfg.inner_atol:  # relative to the objective, not the penalty
             break
         m_new, *_ = solver.evaluate(x + dx, lam, rho, False)
         evals += 1
@@ -335,7 +338,7 @@ def _inner(solver: _Solver, x, lam, rho, cfg: Config, mu: float):
         if gain > 0:
             x = x + dx
             mu *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
-            small = merit - m_new < cfg.inner_rtol * merit + cfg.inner_atol
+            small = merit - m_new < cfg.inner_rtol * L + cfg.inner_atol
             merit, L, g, grad, ab = solver.evaluate(x, lam, rho, True)
             if small:
                 break

@@ -1,0 +1,95 @@
+"""Speed of the seed method (methods/alm.py) on a 10 s clip, analytic vs finite-difference gradients.
+
+    python benchmarks/alm_speed.py [--clip cmu_05_04] [--robots talos,g1] [--no-fd]
+
+Prints one table row per robot and gradient mode: status, wall and CPU time of the whole solve
+(re-timing, ALM, certification), iterations, final objective, pinocchio call counts, and the lower
+bound iterations x constraint samples x one computeRNEADerivatives. BLAS runs on one thread inside
+the method; run it on an idle machine for figures you quote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.clips import find_clips, load_clip  # noqa: E402
+from bench.reference import build_problem  # noqa: E402
+from bench.robots import load_robot  # noqa: E402
+from methods import alm  # noqa: E402
+
+
+def per_call_us(fn, n: int = 2000) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clip", default="cmu_05_04")
+    default_clips = str(Path(__file__).resolve().parents[2] / "shared" / "clips")
+    ap.add_argument("--clips", default=os.environ.get("MIMICBENCH_CLIPS", default_clips))
+    ap.add_argument("--robots", default="talos,g1")
+    ap.add_argument("--no-fd", action="store_true")
+    ap.add_argument("--repeat", type=int, default=2, help="analytic solves per robot (best is reported)")
+    args = ap.parse_args()
+    paths = [p for p in find_clips([Path(args.clips)]) if args.clip in p.name]
+    if not paths:
+        raise SystemExit(f"no clip matching {args.clip} under {args.clips}")
+    human = load_clip(paths[0])
+    print(f"clip {paths[0].name}: {human.duration_s:.2f} s, {human.frames} frames")
+    header = (
+        f"{'robot':6} {'grad':8} {'status':13} {'wall_s':>7} {'cpu_s':>7} {'iters':>5} {'outer':>5} "
+        f"{'objective':>10} {'samples':>7} {'rnea_d':>7} {'fd_rnea':>8} {'bound_s':>7} {'stretch':>7}"
+    )
+    print(header)
+    for name in args.robots.split(","):
+        robot = load_robot(name)
+        problem = build_problem(human, robot)
+        m, d = problem.model, problem.model.createData()
+        q, v, a = problem.q_start, np.full(problem.n_joints, 0.3), np.full(problem.n_joints, 0.5)
+        t_deriv = per_call_us(lambda m=m, d=d, q=q, v=v, a=a: pin.computeRNEADerivatives(m, d, q, v, a))
+        t_rnea = per_call_us(lambda m=m, d=d, q=q, v=v, a=a: pin.rnea(m, d, q, v, a))
+        modes = ["analytic"] + ([] if args.no_fd else ["fd"])
+        rows = {}
+        for mode in modes:
+            cfg = dataclasses.replace(alm.Config(), gradient=mode)
+            best = None
+            for _ in range(args.repeat if mode == "analytic" else 1):
+                w0, c0 = time.perf_counter(), time.process_time()
+                r = alm.retarget(problem, cfg)
+                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                if best is None or wall < best[1]:
+                    best = (r, wall, cpu)
+            r, wall, cpu = best
+            lg = r.log
+            calls = lg.get("pinocchio_calls", {})
+            samples = lg.get("constraint_samples", 0)
+            bound = r.iterations * samples * t_deriv * 1e-6
+            rows[mode] = (wall, cpu)
+            n_outer = len(lg.get("outer", []))
+            print(
+                f"{name:6} {mode:8} {r.status:13} {wall:7.3f} {cpu:7.3f} {r.iterations:5d} {n_outer:5d} "
+                f"{lg.get('objective', float('nan')):10.6f} {samples:7d} {calls.get('rnea_derivatives', 0):7d} "
+                f"{calls.get('fd_rnea', 0):8d} {bound:7.3f} {lg.get('time_stretch', float('nan')):7.3f}"
+            )
+        line = f"{name}: one computeRNEADerivatives {t_deriv:.1f} us, one rnea {t_rnea:.1f} us"
+        if "fd" in rows:
+            line += f"; whole-solve speed-up analytic vs fd: wall x{rows['fd'][0] / rows['analytic'][0]:.1f}"
+            line += f", cpu x{rows['fd'][1] / rows['analytic'][1]:.1f}"
+        print(line)
+
+
+if __name__ == "__main__":
+    main()
