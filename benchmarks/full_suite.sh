@@ -12,10 +12,13 @@ if [ -n "$(ls -A "$out" 2>/dev/null)" ]; then
   echo "full_suite: $out is not empty; give a fresh directory (resume would skip finished runs)" >&2
   exit 2
 fi
+bin="$(command -v mimicbench || echo "$here/.venv/bin/mimicbench")"
+py="$(dirname "$bin")/python"
+[ -x "$py" ] || py=python3
 start=$(date +%s.%N)
-mimicbench run --clips "$clips" --out "$out" "$@"
+"$bin" run --clips "$clips" --out "$out" "$@"
 end=$(date +%s.%N)
-python - "$out" "$start" "$end" <<'PY'
+"$py" - "$out" "$start" "$end" <<'PY'
 import json, sys
 import pandas as pd
 out, start, end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
