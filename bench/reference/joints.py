@@ -43,6 +43,7 @@ class JointSolution(NamedTuple):
     q: np.ndarray  # [T, J]
     residual_rad: np.ndarray  # [T] RMS orientation error over the bones
     iterations: int
+    branch_switches: int = 0  # chain solves that moved to another IK branch (a jump in q_c)
 
 
 def effective_parent(bone: str, bound: set[str]) -> str | None:
@@ -90,6 +91,8 @@ def solve_joints(
     tol: float = 1e-5,
     smooth: float = 3e-3,
     limit_weight: float = 0.1,
+    switch_excess: float | None = 0.3,
+    cooldown: int = 8,
 ) -> JointSolution:
     """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init.
 
@@ -102,6 +105,12 @@ def solve_joints(
       reach (a ZXZ shoulder reaches every arm direction twice; an angle and its 2 pi twin are the
       same rotation) when both fit the human about as well; q_c still leaves the limits wherever
       the human does (by ~1/(1 + limit_weight) of the way for a well-conditioned joint).
+    - where a chain still ends up more than `switch_excess` rad outside its limits (the branch
+      was lost at a singular posture, where the branches meet), it is also solved from other
+      starts (each joint's 2 pi twin nearest its range, the warm start clipped to the limits, the
+      T-pose) and the candidate with the least squared orientation error + squared excess is
+      kept if it beats the tracked one by 0.01 (a chain whose search found nothing better waits
+      `cooldown` frames). A switch is a jump in q_c: the robot cannot get there otherwise.
     """
     data = model.createData()
     T = len(next(iter(rel.values())))
@@ -109,21 +118,54 @@ def solve_joints(
     out = np.empty((T, model.nq))
     residual = np.empty(T)
     total = 0
-    limited = q_min is not None and q_max is not None and limit_weight > 0
+    limited = q_min is not None and q_max is not None
+    next_try = [0] * len(tasks)
+    switches = 0
     for t in range(T):
         sq = 0.0
-        for chain in tasks:
+        for c, chain in enumerate(tasks):
             idx = chain.idx
             limit = first_iterations if t == 0 else max_iterations
-            soft = (limit_weight, q_min[idx], q_max[idx]) if limited else None
+            soft = (limit_weight, q_min[idx], q_max[idx]) if limited and limit_weight > 0 else None
             q, r2, its = _lm(
                 model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0, soft
             )
             total += its
+            if limited and switch_excess is not None and t >= next_try[c]:
+                lo, hi = q_min[idx], q_max[idx]
+                excess = _excess(q[idx], lo, hi)
+                if np.max(excess) > switch_excess:
+                    best = (r2 + float(excess @ excess), q, r2)
+                    for start in _starts(q, idx, lo, hi, q_tpose):
+                        qc, r2c, its = _lm(
+                            model, data, chain, rel, t, start, q_tpose, 30, damping, prior, tol, 0.0, soft
+                        )
+                        total += its
+                        ex = _excess(qc[idx], lo, hi)
+                        if r2c + float(ex @ ex) < best[0] - 0.01:
+                            best = (r2c + float(ex @ ex), qc, r2c)
+                    if best[1] is q:
+                        next_try[c] = t + cooldown
+                    else:
+                        switches += 1
+                    q, r2 = best[1], best[2]
             sq += r2
         out[t] = q
         residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
-    return JointSolution(out, residual, total)
+    return JointSolution(out, residual, total, switches)
+
+
+def _excess(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.maximum(q - hi, lo - q).clip(min=0.0)
+
+
+def _starts(q: np.ndarray, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray, q_tpose: np.ndarray):
+    mid = 0.5 * (lo + hi)
+    wrapped, clipped, tpose = q.copy(), q.copy(), q.copy()
+    wrapped[idx] = q[idx] - 2 * np.pi * np.round((q[idx] - mid) / (2 * np.pi))
+    clipped[idx] = np.clip(q[idx], lo, hi)
+    tpose[idx] = q_tpose[idx]
+    return wrapped, clipped, tpose
 
 
 def _lm(
