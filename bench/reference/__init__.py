@@ -2,7 +2,9 @@
 
 - q_c (bench/reference/joints.py): robot joint angles whose links turn, relative to their
   parents, as the human's bones do, after aligning the human's canonical T-pose with the robot's
-  `[retarget].tpose` (bone frames: bench/reference/anatomy.py). Not clipped to the limits.
+  `[retarget].tpose` (bone frames: bench/reference/anatomy.py). Not clipped to the limits: a soft
+  penalty only picks the IK branch the robot can reach, and where a chain has lost it (at a
+  singular posture) a branch search may make q_c jump (JointSolution.branch_switches).
 - P_c (here): head and hands in the pelvis frame, scaled per limb: keypoint = robot anchor(q_c) +
   (human tip - human anchor) * robot limb length / human limb length, the human vector taken in
   the human's pelvis frame (e.g. hand = robot shoulder + (human wrist - human shoulder) x arm
