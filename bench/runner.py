@@ -166,6 +166,7 @@ def expand_jobs(
     Returns the jobs and notes on what was left out (an external folder without a file for a clip).
     """
     import methods as method_registry
+    from bench.clips import asf_for
     from bench.suite import clip_id
 
     version = version or code_version()
@@ -185,7 +186,7 @@ def expand_jobs(
     for clip_path in clip_paths:
         clip_path = Path(clip_path)
         cid = clip_id(clip_path)
-        asf = _asf_for(clip_path)
+        asf = asf_for(clip_path) if clip_path.suffix.lower() == ".amc" else None
         clip_hash = file_sha256(clip_path) + (file_sha256(asf) if asf else "")
         common = dict(clip=cid, clip_path=str(clip_path), out_dir=str(out_dir), timeout_s=suite.timeout_s)
         for robot in suite.robots:
@@ -301,17 +302,6 @@ def _match_external(folder: Path, cid: str, robot: str) -> Path | None:
         return Path(found) if found else None
     hits = sorted(p for p in Path(folder).iterdir() if p.is_file() and (p.stem == cid or cid.startswith(p.stem)))
     return hits[0] if hits else None
-
-
-def _asf_for(clip_path: Path) -> Path | None:
-    """CONTRACT: an .amc file's skeleton is SS.asf in the same folder (SS_TT.amc)."""
-    if clip_path.suffix.lower() != ".amc":
-        return None
-    subject = clip_path.stem.split("_")[0]
-    for cand in (clip_path.with_name(subject + ".asf"), clip_path.with_name(subject + ".ASF")):
-        if cand.is_file():
-            return cand
-    return None
 
 
 def _plain(obj: Any) -> Any:
