@@ -18,9 +18,12 @@ All stages work on one curve: the cubic B-spline with a knot at every frame that
 The output motion is that very spline, so the 1 kHz plan check samples the curve the stages
 constrained. Velocity is constrained exactly (qd is quadratic per piece: its extrema are found and
 added as constraint times until none exceeds); torque on the plan check's 1 kHz grid plus every
-frame. The torque stage's correction lives on a coarser B-spline (every `torque_knot_spacing_s`,
-a subset of the frame knots, so the corrected curve stays on the frame knots exactly): the QP then
-scales with the clip's length at a few dozen unknowns per joint and second.
+frame. Each stage imposes (1 - margin) x its limit at its constraint times and is done when the
+curve stays within (1 - margin / 2) x the limit everywhere it looks, so the plan check sees <= 1.
+By default the torque stage corrects every frame's coefficient; `torque_knot_spacing_s` > 0 puts
+the correction on a coarser B-spline (a subset of the frame knots, so the corrected curve stays on
+them exactly): a smaller QP, but one that cannot cancel frame-scale spikes (it converges poorly on
+the fast clips), so it is off.
 """
 
 from __future__ import annotations
