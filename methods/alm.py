@@ -44,7 +44,7 @@ CERTIFY_Q_TOL = 1e-6  # rad
 class Config:
     gradient: Literal["analytic", "fd"] = "analytic"
     knot_dt: float = 0.04  # s between B-spline knots
-    constraint_per_knot: int = 6  # constraint samples per knot interval (before refinement)
+    constraint_per_knot: int = 3  # constraint samples per knot interval (before refinement)
     retime_safety: float = 1.0  # Algorithm 1 bound: safety * qd_max
     lead_s: float | None = None  # lead-in/out from/to the rest postures, s (None: from the distance)
     lead_min_s: float = 0.5
@@ -57,7 +57,7 @@ class Config:
     max_outer: int = 12
     max_inner: int = 12
     feas_tol: float = 2e-4  # ||psi||_inf (normalised by the limits) at convergence
-    accel_weight: float = 1e-7  # regulariser: weight of mean ||qdd||^2 (rad^2/s^4)
+    accel_weight: float = 1e-5  # regulariser: weight of mean ||qdd||^2 (rad^2/s^4); also damps inter-sample wiggle
     max_refinements: int = 5
     check_rate_hz: float = 1000.0
     fd_step: float = 1e-6

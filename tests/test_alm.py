@@ -95,9 +95,11 @@ def test_torque_limited_optimum_equals_an_independent_qp():
 
     q_ref = hold_profile(1.0, ramp_s=0.3, hold_s=0.5)  # needs ~ +-50 rad/s^2: 25 N m at I = 0.5
     p = pendulum_problem(q_ref, 100.0, tau_max=6.0, axis="0 0 1")
-    # the default near_active=0.02 trades optimality for speed (a few % here): the exact GN model
-    # with more inner iterations reaches the QP's optimum
-    cfg = alm.Config(knot_dt=0.05, constraint_per_knot=4, max_refinements=0, near_active=0.0, max_inner=30)
+    # the defaults (near_active=0.02, inner_rtol=1e-4) stop 3-20 % above this optimum: they trade
+    # optimality for speed. The exact GN model with tight inner solves reaches it (within 2 %).
+    cfg = alm.Config(
+        knot_dt=0.05, constraint_per_knot=4, max_refinements=0, near_active=0.0, max_inner=60, inner_rtol=1e-7
+    )
     r = alm.retarget(p, cfg)
     assert r.log["outer"][-1]["psi"] <= cfg.feas_tol
     inertia = float(pin.crba(p.model, p.model.createData(), np.zeros(1))[0, 0])
