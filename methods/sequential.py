@@ -29,6 +29,7 @@ the fast clips), so it is off.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
@@ -37,6 +38,7 @@ import numpy as np
 import pinocchio as pin
 import scipy.sparse as sp
 
+from bench.errors import BadInput
 from bench.ik import FrameSolver, box_spline
 from bench.motion import Motion
 from bench.plancheck import torques
@@ -546,7 +548,8 @@ def limit_torque(
             print(
                 f"  torque it {iterations}: rows {R}, damping {lam:.0e}, rho {rho:.0e}, merit {merit:.6g} -> "
                 f"{trial_merit:.6g} (predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| {np.max(np.abs(x)):.1e}, "
-                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {how + ' accepted' if accept else 'rejected'}"
+                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {how + ' accepted' if accept else 'rejected'}",
+                file=sys.stderr,
             )
         if accept:
             coefs, merit, signed, peaks, excess, peak = trial, trial_merit, t_signed, t_peaks, t_excess, t_peak
@@ -655,8 +658,6 @@ def re_violations(reports: list[StageReport], tolerance: float = 1e-6) -> list[s
 def retarget(problem: Problem, config: Config) -> MethodResult:
     start = time.perf_counter()
     if config.order not in ("velocity,torque", "torque,velocity"):
-        from bench.errors import BadInput
-
         raise BadInput(f"sequential: order must be velocity,torque or torque,velocity, not {config.order!r}")
     basis, coefs, rep1 = kinematic_stage(problem, config)
     reports = [rep1]
