@@ -35,6 +35,16 @@ def per_call_us(fn, n: int = 2000) -> float:
     return (time.perf_counter() - t) / n * 1e6
 
 
+def _bare_solver(problem, cfg):
+    from bench import bspline
+
+    t_end = problem.duration_s + 1.0
+    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
+    lim = problem.limits
+    s = alm._Solver(problem, cfg, knots, 0.5 + problem.times, np.linspace(0, t_end, 50), lim.q_min, lim.q_max)
+    return s
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clip", default="cmu_05_04")
@@ -61,6 +71,25 @@ def main() -> None:
         q, v, a = problem.q_start, np.full(problem.n_joints, 0.3), np.full(problem.n_joints, 0.5)
         t_deriv = per_call_us(lambda m=m, d=d, q=q, v=v, a=a: pin.computeRNEADerivatives(m, d, q, v, a))
         t_rnea = per_call_us(lambda m=m, d=d, q=q, v=v, a=a: pin.rnea(m, d, q, v, a))
+        # one gradient evaluation's pinocchio part, per sample: torque derivatives and keypoint Jacobians
+        per_grad = {}
+        for mode in ("analytic", "fd"):
+            cfg = dataclasses.replace(alm.Config(), gradient=mode)
+            solver = _bare_solver(problem, cfg)
+            qs = problem.q_ref[:300].copy()
+            vs, as_ = np.full_like(qs, 0.3), np.full_like(qs, 0.5)
+            t0 = time.perf_counter()
+            solver.tau_derivatives(qs, vs, as_)
+            t1 = time.perf_counter()
+            solver.keypoints(qs, True)
+            t2 = time.perf_counter()
+            per_grad[mode] = ((t1 - t0) / len(qs) * 1e6, (t2 - t1) / len(qs) * 1e6)
+        a_t, a_k = per_grad["analytic"]
+        f_t, f_k = per_grad["fd"]
+        print(
+            f"{name}: per sample, torque derivatives {a_t:.1f} us analytic vs {f_t:.1f} us fd (x{f_t / a_t:.0f}); "
+            f"keypoint Jacobians {a_k:.1f} vs {f_k:.1f} us (x{f_k / a_k:.0f})"
+        )
         modes = ["analytic"] + ([] if args.no_fd else ["fd"])
         rows = {}
         for mode in modes:

@@ -31,6 +31,7 @@ import pinocchio as pin
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from bench import bspline
+from bench.errors import BadInput
 from bench.motion import Motion
 from bench.problem import Problem
 from bench.retime import retime
@@ -470,9 +471,27 @@ def retarget(problem: Problem, config: Config) -> MethodResult:
         return _retarget(problem, config)
 
 
+def _check_config(cfg: Config) -> None:
+    bad = [
+        (cfg.knot_dt > 0, "knot_dt must be > 0"),
+        (cfg.constraint_per_knot >= 1, "constraint_per_knot must be >= 1"),
+        (0 < cfg.retime_safety <= 1, "retime_safety must be in (0, 1]"),
+        (0 < cfg.margin <= 1, "margin must be in (0, 1]"),
+        (cfg.sigma0 > 0 and cfg.sigma_bar >= cfg.sigma0, "need 0 < sigma0 <= sigma_bar"),
+        (cfg.alpha >= 1, "alpha must be >= 1 (the seed uses 5 to 10)"),
+        (cfg.max_outer >= 1 and cfg.max_inner >= 1 and cfg.max_refinements >= 0, "iteration limits must be >= 1"),
+        (cfg.check_rate_hz > 0 and cfg.fd_step > 0 and cfg.lead_min_s >= 0, "rates, steps and times must be > 0"),
+        (cfg.lead_s is None or cfg.lead_s >= 0, "lead_s must be >= 0"),
+    ]
+    for ok, msg in bad:
+        if not ok:
+            raise BadInput(f"alm: {msg}")
+
+
 def _retarget(problem: Problem, config: Config) -> MethodResult:
     t0 = time.perf_counter()
     cfg = config
+    _check_config(cfg)
     lim = problem.limits
     J = problem.n_joints
     names = problem.joint_names

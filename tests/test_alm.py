@@ -76,6 +76,15 @@ def test_registered_and_configurable():
     assert cfg.gradient == "fd" and cfg.knot_dt == 0.05 and cfg.sigma_growth == "stall"
 
 
+def test_bad_settings_are_bad_input():
+    from bench.errors import BadInput
+
+    p = pendulum_problem(hold_profile(0.4), 100.0, tau_max=100.0)
+    for bad in ({"knot_dt": 0.0}, {"alpha": 0.5}, {"margin": 1.5}):
+        with pytest.raises(BadInput):
+            alm.retarget(p, alm.Config(**bad))
+
+
 def test_unconstrained_pendulum_tracks_the_reference():
     q_ref = hold_profile(0.4)
     p = pendulum_problem(q_ref, 100.0, tau_max=100.0)
