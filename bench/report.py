@@ -337,17 +337,31 @@ def plot_snapshots(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path 
     if pick is None:
         return "skip: no run saved replay states"
     clip, robot = pick
+    part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
+    if not any(_has_snapshots(out_dir, rel) for rel in part["series_path"]):
+        return f"skip: the runs of {clip} on {robot} saved no snapshot states"
     path = plots_dir / f"snapshots_{clip}_{robot}.png"
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    cmd = [sys.executable, "-m", "bench.snapshots", str(out_dir), clip, robot, str(path)]
-    try:
-        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    except subprocess.TimeoutExpired:
-        return "skip: offscreen rendering timed out"
-    if res.returncode != 0:
+    backends = [os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]
+    reasons = []
+    for gl in backends:
+        cmd = [sys.executable, "-m", "bench.snapshots", str(out_dir), clip, robot, str(path)]
+        try:
+            res = subprocess.run(cmd, env={**os.environ, "MUJOCO_GL": gl}, capture_output=True, text=True, timeout=300)
+        except subprocess.TimeoutExpired:
+            reasons.append(f"MUJOCO_GL={gl}: timed out")
+            continue
+        if res.returncode == 0:
+            return path
         last = (res.stderr.strip().splitlines() or ["unknown error"])[-1]
-        return f"skip: not rendered (MUJOCO_GL={env['MUJOCO_GL']}): {last[:200]}"
-    return path
+        reasons.append(f"MUJOCO_GL={gl}: {last[:160]}")
+    return "skip: not rendered (" + "; ".join(reasons) + ")"
+
+
+def _has_snapshots(out_dir: Path, rel: Any) -> bool:
+    if not isinstance(rel, str) or not rel or not (out_dir / rel).is_file():
+        return False
+    with np.load(out_dir / rel) as f:
+        return "snap_qpos" in f.files
 
 
 def _save(fig, path: Path) -> None:
