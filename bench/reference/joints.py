@@ -102,15 +102,17 @@ def solve_joints(
       has singular value sigma ~ 1 (1e-4 rad at 120 fps), and damps the spin of aligned axes near
       a singular posture (a hanging arm on a ZXZ shoulder, a straight elbow), where sigma -> 0;
     - the soft limit term steers the solution, continuously, towards the IK branch the robot can
-      reach (a ZXZ shoulder reaches every arm direction twice; an angle and its 2 pi twin are the
-      same rotation) when both fit the human about as well; q_c still leaves the limits wherever
-      the human does (by ~1/(1 + limit_weight) of the way for a well-conditioned joint).
+      reach (a ZXZ shoulder reaches every arm direction twice) when both fit the human about as
+      well; q_c still leaves the limits wherever the human does (by ~1/(1 + limit_weight) of the
+      way for a well-conditioned joint).
     - where a chain still ends up more than `switch_excess` rad outside its limits (the branch
       was lost at a singular posture, where the branches meet), it is also solved from other
-      starts (each joint's 2 pi twin nearest its range, the warm start clipped to the limits, the
-      T-pose) and the candidate with the least squared orientation error + squared excess is
-      kept if it beats the tracked one by 0.01 (a chain whose search found nothing better waits
-      `cooldown` frames). A switch is a jump in q_c: the robot cannot get there otherwise.
+      starts (the warm start clipped to the limits, the T-pose) and the candidate with the least
+      squared orientation error + squared excess is kept if it beats the tracked one by 0.01 (a
+      chain whose search found nothing better waits `cooldown` frames). A switch is a jump in
+      q_c: the robot cannot get there otherwise. An angle's 2 pi twin is never taken: a joint
+      cannot wrap, so a human twist past the range is held near the limit, continuously, instead
+      of making the robot spin the other way round.
     """
     data = model.createData()
     T = len(next(iter(rel.values())))
@@ -141,6 +143,8 @@ def solve_joints(
                             model, data, chain, rel, t, start, q_tpose, 30, damping, prior, tol, 0.0, soft
                         )
                         total += its
+                        if np.max(np.abs(qc[idx] - q[idx])) > 1.5 * np.pi:
+                            continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
                         ex = _excess(qc[idx], lo, hi)
                         if r2c + float(ex @ ex) < best[0] - 0.01:
                             best = (r2c + float(ex @ ex), qc, r2c)
@@ -160,12 +164,10 @@ def _excess(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def _starts(q: np.ndarray, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray, q_tpose: np.ndarray):
-    mid = 0.5 * (lo + hi)
-    wrapped, clipped, tpose = q.copy(), q.copy(), q.copy()
-    wrapped[idx] = q[idx] - 2 * np.pi * np.round((q[idx] - mid) / (2 * np.pi))
+    clipped, tpose = q.copy(), q.copy()
     clipped[idx] = np.clip(q[idx], lo, hi)
     tpose[idx] = q_tpose[idx]
-    return wrapped, clipped, tpose
+    return clipped, tpose
 
 
 def _lm(
