@@ -18,6 +18,7 @@ from typing import NamedTuple
 import clarabel
 import numpy as np
 import pinocchio as pin
+import scipy.linalg
 import scipy.sparse as sp
 
 from bench.errors import BadInput
@@ -126,14 +127,40 @@ def step_terms(
     return StepTerms(H, g, q_min - q, q_max - q)
 
 
-def gauss_newton_step(qp: BoxQP, terms: StepTerms) -> np.ndarray:
-    """The box-constrained Gauss-Newton step dq (clarabel)."""
+def gauss_newton_step(qp: BoxQP, terms: StepTerms, shortcut: bool = True) -> np.ndarray:
+    """The box-constrained Gauss-Newton step dq.
+
+    The QP is convex, so any point meeting its KKT conditions is its solution. Two cheap guesses
+    are checked first: the unconstrained minimiser -H^-1 g (no bound active: most frames), then
+    the same with the bounds it crosses held active (the free part re-solved, the multipliers'
+    signs checked). Only when both fail does clarabel solve the box QP. `shortcut=False` always
+    calls clarabel."""
+    if shortcut:
+        H, g, lb, ub = terms
+        dq = unconstrained_step(terms)
+        low, high = dq < lb, dq > ub
+        if not (low.any() or high.any()):
+            return dq
+        x = np.where(low, lb, np.where(high, ub, 0.0))
+        free = ~(low | high)
+        if free.any():
+            x[free] = -scipy.linalg.solve(
+                H[np.ix_(free, free)], g[free] + H[np.ix_(free, ~free)] @ x[~free], assume_a="pos", check_finite=False
+            )
+        grad = H @ x + g
+        if (
+            np.all(x[free] >= lb[free])
+            and np.all(x[free] <= ub[free])
+            and np.all(grad[low] >= 0.0)
+            and np.all(grad[high] <= 0.0)
+        ):
+            return x
     return qp.solve(terms.H, terms.g, terms.lb, terms.ub)
 
 
 def unconstrained_step(terms: StepTerms) -> np.ndarray:
     """Closed form of the same step without bounds: dq = -H^-1 g."""
-    return -np.linalg.solve(terms.H, terms.g)
+    return -scipy.linalg.solve(terms.H, terms.g, assume_a="pos", check_finite=False)
 
 
 class FrameResult(NamedTuple):

@@ -24,7 +24,7 @@ from methods import MethodResult
 @dataclass(frozen=True)
 class Config:
     max_iterations: int = 10  # Gauss-Newton steps per frame
-    tol: float = 1e-6  # stop a frame when max |dq| < tol (rad)
+    tol: float = 1e-5  # stop a frame when max |dq| < tol (rad)
     damping: float = 1e-6  # Levenberg damping added to the QP's Hessian
     sigma: float | None = None  # override the problem's keypoint weight
 

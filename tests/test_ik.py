@@ -6,7 +6,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from bench.ik import BoxQP, FrameSolver, Keypoints, box_spline, gauss_newton_step, step_terms, unconstrained_step
+from bench.ik import (
+    BoxQP,
+    FrameSolver,
+    Keypoints,
+    StepTerms,
+    box_spline,
+    gauss_newton_step,
+    step_terms,
+    unconstrained_step,
+)
 
 ARM_URDF = """<?xml version="1.0"?>
 <robot name="arm3">
@@ -53,13 +62,18 @@ def test_qp_step_equals_closed_form_when_no_bound_is_active(arm):
     q_ref = q + np.array([0.05, -0.02, 0.03])
     P_ref = P + np.array([[0.01, 0.02, -0.01]])
     terms = step_terms(q, q_ref, P, J, P_ref, sigma=10.0, q_min=q - 5, q_max=q + 5, damping=1e-3)
-    dq = gauss_newton_step(BoxQP(3), terms)
+    dq = gauss_newton_step(BoxQP(3), terms, shortcut=False)  # clarabel itself
     # closed form of min |q+dq-q_ref|^2 + sigma |P + J dq - P_ref|^2 + damping |dq|^2
     H = (1 + 1e-3) * np.eye(3) + 10.0 * J.T @ J
     g = (q - q_ref) + 10.0 * J.T @ (P - P_ref).reshape(-1)
     closed = -np.linalg.solve(H, g)
     assert np.allclose(unconstrained_step(terms), closed, atol=1e-12)
     assert np.allclose(dq, closed, atol=1e-7)
+    assert np.allclose(gauss_newton_step(BoxQP(3), terms), closed, atol=1e-12)  # the shortcut
+    # a bound that cuts the unconstrained step: the shortcut hands over to clarabel
+    tight = terms._replace(ub=np.minimum(terms.ub, 0.5 * closed.clip(min=0) - 1e-9 * (closed <= 0)))
+    assert np.allclose(gauss_newton_step(BoxQP(3), tight), gauss_newton_step(BoxQP(3), tight, shortcut=False))
+    assert np.all(gauss_newton_step(BoxQP(3), tight) <= tight.ub + 1e-12)
 
 
 def test_qp_step_meets_kkt_conditions_with_active_bounds():
@@ -119,3 +133,20 @@ def test_box_spline_stays_inside_the_box_and_keeps_its_ends():
 
     overshoot = make_interp_spline(t, q, k=3)(np.linspace(0, 2, 20001))
     assert np.max(overshoot[:, 0]) > 1.0 + 1e-4  # the plain interpolant would leave the box
+
+
+def test_active_set_shortcut_agrees_with_clarabel_on_random_box_qps():
+    rng = np.random.default_rng(7)
+    qp = BoxQP(8)
+    used_clarabel_answer = 0
+    for _ in range(60):
+        A = rng.normal(size=(8, 8))
+        H = A @ A.T + 0.05 * np.eye(8)
+        g = rng.normal(size=8) * rng.uniform(0.1, 5)
+        lb, ub = -rng.uniform(0.05, 1, 8), rng.uniform(0.05, 1, 8)
+        terms = StepTerms(H, g, lb, ub)
+        fast = gauss_newton_step(qp, terms)
+        exact = gauss_newton_step(qp, terms, shortcut=False)
+        assert np.allclose(fast, exact, atol=1e-6)
+        used_clarabel_answer += not np.allclose(fast, np.clip(unconstrained_step(terms), lb, ub))
+    assert used_clarabel_answer > 10  # the cases where clipping the free step would be wrong
