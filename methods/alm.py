@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -47,6 +48,9 @@ class Config:
     knot_dt: float = 0.04  # s between B-spline knots
     constraint_per_knot: int = 3  # constraint samples per knot interval (before refinement)
     retime_safety: float = 1.0  # Algorithm 1 bound: safety * qd_max
+    time_scale: float = 1.0  # extra uniform stretch of the Algorithm-1 time axis
+    slowdown_retries: int = 2  # torque limit not met: retry with the time axis x slowdown_factor
+    slowdown_factor: float = 1.3
     lead_s: float | None = None  # lead-in/out from/to the rest postures, s (None: from the distance)
     lead_min_s: float = 0.5
     margin: float = 0.995  # the solver aims at this fraction of each torque and speed limit
@@ -471,6 +475,25 @@ def retarget(problem: Problem, config: Config) -> MethodResult:
         return _retarget(problem, config)
 
 
+def _retarget(problem: Problem, config: Config) -> MethodResult:
+    """Solve; a solve that cannot meet a torque limit on the Algorithm-1 time axis is retried
+    slower (the time axis x slowdown_factor, up to `slowdown_retries` times): accelerations, and
+    with them the inertial torques, fall with the square of the stretch."""
+    result = _solve(problem, config)
+    tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
+    cfg = config
+    t_total = result.solve_time_s
+    for _ in range(config.slowdown_retries):
+        if result.status != "not_converged" or "torque" not in result.message:
+            break
+        cfg = dataclasses.replace(cfg, time_scale=cfg.time_scale * cfg.slowdown_factor)
+        result = _solve(problem, cfg)
+        t_total += result.solve_time_s
+        tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
+    result.log["slowdown_tries"] = tries
+    return result._replace(solve_time_s=t_total, iterations=sum(t["iterations"] for t in tries))
+
+
 def _check_config(cfg: Config) -> None:
     bad = [
         (cfg.knot_dt > 0, "knot_dt must be > 0"),
@@ -482,13 +505,14 @@ def _check_config(cfg: Config) -> None:
         (cfg.max_outer >= 1 and cfg.max_inner >= 1 and cfg.max_refinements >= 0, "iteration limits must be >= 1"),
         (cfg.check_rate_hz > 0 and cfg.fd_step > 0 and cfg.lead_min_s >= 0, "rates, steps and times must be > 0"),
         (cfg.lead_s is None or cfg.lead_s >= 0, "lead_s must be >= 0"),
+        (cfg.time_scale > 0 and cfg.slowdown_factor >= 1 and cfg.slowdown_retries >= 0, "bad slowdown settings"),
     ]
     for ok, msg in bad:
         if not ok:
             raise BadInput(f"alm: {msg}")
 
 
-def _retarget(problem: Problem, config: Config) -> MethodResult:
+def _solve(problem: Problem, config: Config) -> MethodResult:
     t0 = time.perf_counter()
     cfg = config
     _check_config(cfg)
@@ -531,7 +555,7 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
         lead_out = lead_time(q_clip[-1], problem.q_end, lim.qd_max, cfg.lead_min_s)
     else:
         lead_in = lead_out = float(cfg.lead_s)
-    frame_times = lead_in + rt.times
+    frame_times = lead_in + cfg.time_scale * rt.times
     t_end = float(frame_times[-1] + lead_out)
 
     # 2. the spline basis and the sample grids
@@ -583,6 +607,13 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
         chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
         worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
         new_times = _violating_times(chk, 1.0)
+        if len(new_times):
+            # the peak itself and its knot interval densified (8 samples): one round per region
+            # rather than a new peak next to the old one each round
+            h = knots[bspline.DEGREE + 1] - knots[bspline.DEGREE]
+            m0 = np.floor(new_times / h)
+            dense = (np.unique(m0)[:, None] + np.linspace(0, 1, 9)[None, :-1]).ravel() * h
+            new_times = np.unique(np.concatenate([new_times, dense[(dense > 0) & (dense < t_end)]]))
         refinements.append(
             {
                 "constraint_samples": len(solver.cons.times),
