@@ -28,6 +28,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--readme", default=str(REPO / "results" / "README.md"))
     ap.add_argument("--from-dir", default=None, help="write the README from this finished run directory")
+    ap.add_argument("--note", action="append", default=[], help="a line to add under the header (repeatable)")
     args = ap.parse_args()
     if args.from_dir:
         args.out = args.from_dir
@@ -62,6 +63,7 @@ def main() -> int:
         + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("ok", "not_converged", "infeasible", "failed")),
         f"- wall time of the suite run: {meta.get('elapsed_s', wall):.0f} s with {meta['workers']} workers "
         f"({meta.get('already_done', 0)} runs were already done in the run directory)",
+        *[f"- {note}" for note in args.note],
         "",
         "Regenerate with `python benchmarks/reference_results.py --out FRESH_DIR` "
         "(it runs `mimicbench run --suite default --clips ../shared/clips --out FRESH_DIR`, then writes this "
