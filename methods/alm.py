@@ -604,9 +604,14 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         # by the convex-hull property bounds q(t) at every instant (a change of <= feas_tol rad)
         x = np.clip(x, np.tile(lim.q_min, len(x) // J), np.tile(lim.q_max, len(x) // J))
         spl = bspline.spline(knots, solver.coefs(x))
-        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
-        worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
-        new_times = _violating_times(chk, 1.0)
+        # the independent 1 kHz check first; only when it sees a torque over the limit does the
+        # solver's own dense pass look for where (every violating peak, not just the worst)
+        cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
+        worst_t, worst_v = cert["max_torque_ratio"], cert["max_velocity_ratio"]
+        new_times = np.array([])
+        if outcome.converged and worst_t > 1.0 and ref < cfg.max_refinements:
+            chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
+            new_times = _violating_times(chk, 1.0)
         if len(new_times):
             # the peak itself and its knot interval densified (8 samples): one round per region
             # rather than a new peak next to the old one each round
@@ -637,17 +642,7 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         )
     t_solve = time.perf_counter() - t0 - t_setup
 
-    spl = bspline.spline(knots, solver.coefs(x))
-    motion = Motion(
-        joint_names=tuple(names),
-        spline=spl,
-        interpolation="quartic B-spline, uniform knots (ALM, seed eq. 21-23)",
-        frame_times=frame_times,
-        robot=problem.robot,
-        method="alm",
-        clip=problem.clip,
-    )
-    cert = _certify(problem, motion, cfg.check_rate_hz)
+    motion = _motion(problem, spl, frame_times)  # the spline `cert` certified
     _, L, _ = solver.evaluate(x, lam, rho, False)
     log.update(
         {
@@ -685,6 +680,7 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
         return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
     # why not: a limit no timing can meet (static torque), or a solve that stopped early
+    chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
     joint = int(np.argmax(np.maximum(chk.tau_ratio.max(axis=0), chk.qd_ratio.max(axis=0))))
     sol_static = _static_over(problem, spl(chk.times[::10]))
     if sol_static.max() > 1.0 or names[joint] in static_joints:
@@ -705,6 +701,18 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         f"{worst} limit of {names[joint]} not met (torque x{cert['max_torque_ratio']:.3f}, "
         f"velocity x{cert['max_velocity_ratio']:.3f}) after {len(outer_log)} ALM iterations",
         log,
+    )
+
+
+def _motion(problem: Problem, spl, frame_times: np.ndarray) -> Motion:
+    return Motion(
+        joint_names=tuple(problem.joint_names),
+        spline=spl,
+        interpolation="quartic B-spline, uniform knots (ALM, seed eq. 21-23)",
+        frame_times=frame_times,
+        robot=problem.robot,
+        method="alm",
+        clip=problem.clip,
     )
 
 
