@@ -359,6 +359,7 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list, refinement:
     viol = np.inf
     mu = 1e-3
     psi_prev = np.inf
+    stuck = 0
     for _ in range(cfg.max_outer):
         x, it, mu = _inner(solver, x, lam, rho, cfg, mu)
         inner_total += it
@@ -379,6 +380,10 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list, refinement:
         )
         if psi_inf <= cfg.feas_tol:
             converged = True
+            break
+        # at sigma_bar, two outer iterations without a 10 % fall of ||psi||: give up early
+        stuck = stuck + 1 if (rho >= cfg.sigma_bar and psi_inf > 0.9 * psi_prev) else 0
+        if stuck >= 2:
             break
         # eq. (16); with sigma_growth="stall" only while ||psi|| fails to fall 4x (Bertsekas' rule)
         stalled = psi_inf > 0.25 * psi_prev
