@@ -16,7 +16,7 @@ def shared_clips_dir() -> Path | None:
     candidates.append(REPO_ROOT.parent / "shared" / "clips")
     for path in candidates:
         if path.is_dir() and any(path.glob("*.bvh")):
-            return path
+            return path.resolve()
     return None
 
 

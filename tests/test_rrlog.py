@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,9 @@ from bench.clips import load_clip
 from bench.motion import Motion
 from bench.replay import replay
 from bench.robots import load_robot
+
+# the venv's own `rerun` even when the venv is not activated (as in CI)
+RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +64,10 @@ def test_rrd_holds_the_entities(recording):
     assert result.metrics["log_wall_time_s"] > 0
 
 
-@pytest.mark.skipif(shutil.which("rerun") is None, reason="no rerun command")
+@pytest.mark.skipif(RERUN is None, reason="no rerun command")
 def test_rrd_verify(recording):
     path, _, _ = recording
-    out = subprocess.run(["rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
 
 
