@@ -86,6 +86,74 @@ def _rnea_all(model, data, q, v, a, out):
     return out
 
 
+class BatchKinematics:
+    """Keypoint positions and their LOCAL_WORLD_ALIGNED translation Jacobians for many
+    configurations at once: the fixed-base chains of revolute RX/RY/RZ joints the robots' upper
+    bodies are made of, composed joint by joint with batched 3 x 3 products (numpy over the
+    samples instead of one pinocchio call per sample and frame; `tests/test_alm.py` checks it
+    against pinocchio). Falls back to None for other joint types (see `make`)."""
+
+    AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+    def __init__(self, model, frame_ids):
+        self.nj = model.njoints - 1
+        self.parent = [int(p) for p in model.parents]
+        self.axis = [self.AXES[model.joints[i].shortname()] for i in range(1, model.njoints)]
+        self.idx_q = [int(model.joints[i].idx_q) for i in range(1, model.njoints)]
+        self.R0 = [model.jointPlacements[i].rotation.copy() for i in range(model.njoints)]
+        self.p0 = [model.jointPlacements[i].translation.copy() for i in range(model.njoints)]
+        self.fj = [int(model.frames[f].parentJoint) for f in frame_ids]
+        self.fR = [model.frames[f].placement.rotation.copy() for f in frame_ids]
+        self.fp = [model.frames[f].placement.translation.copy() for f in frame_ids]
+        self.support = []
+        for j in self.fj:
+            chain = []
+            while j > 0:
+                chain.append(j)
+                j = self.parent[j]
+            self.support.append(chain[::-1])
+
+    @classmethod
+    def make(cls, model, frame_ids):
+        if any(model.joints[i].shortname() not in cls.AXES for i in range(1, model.njoints)):
+            return None
+        return cls(model, frame_ids)
+
+    def __call__(self, q: np.ndarray, jac: bool):
+        n = len(q)
+        R = [None] * (self.nj + 1)
+        p = [None] * (self.nj + 1)
+        R[0] = np.tile(np.eye(3), (n, 1, 1))
+        p[0] = np.zeros((n, 3))
+        for i in range(1, self.nj + 1):
+            a = self.axis[i - 1]
+            qi = q[:, self.idx_q[i - 1], None]
+            c, s = np.cos(qi), np.sin(qi)
+            par = self.parent[i]
+            M = (R[par].reshape(3 * n, 3) @ self.R0[i]).reshape(n, 3, 3)  # one BLAS product
+            # then the rotation about the joint axis mixes the other two columns
+            u, w = (a + 1) % 3, (a + 2) % 3
+            Ri = np.empty((n, 3, 3))
+            Ri[:, :, a] = M[:, :, a]
+            Ri[:, :, u] = c * M[:, :, u] + s * M[:, :, w]
+            Ri[:, :, w] = c * M[:, :, w] - s * M[:, :, u]
+            R[i] = Ri
+            p[i] = p[par] + (R[par].reshape(3 * n, 3) @ self.p0[i]).reshape(n, 3)
+        K = len(self.fj)
+        P = np.empty((n, K, 3))
+        Jp = np.zeros((n, 3 * K, len(q[0]))) if jac else None
+        for k, j in enumerate(self.fj):
+            P[:, k] = p[j] + (R[j].reshape(3 * n, 3) @ self.fp[k]).reshape(n, 3)
+            if jac:
+                for i in self.support[k]:
+                    e, r = R[i][:, :, self.axis[i - 1]], P[:, k] - p[i]
+                    col = Jp[:, 3 * k : 3 * k + 3, self.idx_q[i - 1]]
+                    col[:, 0] = e[:, 1] * r[:, 2] - e[:, 2] * r[:, 1]
+                    col[:, 1] = e[:, 2] * r[:, 0] - e[:, 0] * r[:, 2]
+                    col[:, 2] = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
+        return P, Jp
+
+
 class _Solver:
     """Problem (12) on one spline basis; evaluations are batched loops over the samples."""
 
@@ -100,6 +168,7 @@ class _Solver:
         self.band = bspline.BandAssembler(self.nc, self.J)
         self.fids = [self.model.getFrameId(f) for f in problem.keypoint_frames]
         self.K = len(self.fids)
+        self.kin = BatchKinematics.make(self.model, self.fids)
         self.N = problem.n_frames
         self.frames = bspline.basis(knots, frame_times)
         self.reg = bspline.basis(knots, cons_times)
@@ -137,11 +206,14 @@ class _Solver:
 
     def keypoints(self, qf, jac: bool):
         n, K = len(qf), self.K
+        if jac and self.cfg.gradient == "fd":
+            return self._keypoints_fd(qf)
+        self.stats["jacobians" if jac else "fk"] += n
+        if self.kin is not None:
+            return self.kin(qf, jac)
         P = np.empty((n, K, 3))
         Jp = np.empty((n, 3 * K, self.J)) if jac else None
         m, d = self.model, self.data
-        if jac and self.cfg.gradient == "fd":
-            return self._keypoints_fd(qf)
         for i in range(n):
             if jac:
                 pin.computeJointJacobians(m, d, qf[i])
@@ -153,7 +225,6 @@ class _Solver:
                 pin.forwardKinematics(m, d, qf[i])
                 for k, fid in enumerate(self.fids):
                     P[i, k] = pin.updateFramePlacement(m, d, fid).translation
-        self.stats["jacobians" if jac else "fk"] += n
         return P, Jp
 
     def _fk(self, q, out):
@@ -162,9 +233,20 @@ class _Solver:
             out[k] = pin.updateFramePlacement(self.model, self.data, fid).translation
 
     def _keypoints_fd(self, qf):
+        """The keypoint Jacobians by forward differences of the same forward kinematics the
+        analytic mode uses (batched over the frames when available): J + 1 evaluations."""
         n, K, h = len(qf), self.K, self.cfg.fd_step
-        P = np.empty((n, K, 3))
         Jp = np.empty((n, 3 * K, self.J))
+        self.stats["fd_fk"] += n * (self.J + 1)
+        if self.kin is not None:
+            P, _ = self.kin(qf, False)
+            qh = qf.copy()
+            for j in range(self.J):
+                qh[:, j] += h
+                Jp[:, :, j] = ((self.kin(qh, False)[0] - P) / h).reshape(n, -1)
+                qh[:, j] = qf[:, j]
+            return P, Jp
+        P = np.empty((n, K, 3))
         Ph = np.empty((K, 3))
         for i in range(n):
             self._fk(qf[i], P[i])
@@ -174,7 +256,6 @@ class _Solver:
                 self._fk(qh, Ph)
                 qh[j] -= h
                 Jp[i, :, j] = ((Ph - P[i]) / h).reshape(-1)
-        self.stats["fd_fk"] += n * (self.J + 1)
         return P, Jp
 
     def tau_derivatives(self, q, v, a):

@@ -270,3 +270,26 @@ def test_rest_posture_beyond_the_motor_is_infeasible_with_the_joint_named():
     r = alm.retarget(p, alm.Config())
     assert r.status == "infeasible"
     assert "j0" in r.message
+
+
+@pytest.mark.parametrize("robot_name", ["talos", "g1"])
+def test_batch_kinematics_equals_pinocchio(robot_name):
+    """The batched keypoint kinematics against pinocchio's FK and frame Jacobians, real robots."""
+    from bench.robots import load_robot
+
+    robot = load_robot(robot_name)
+    m = robot.upper_model
+    d = m.createData()
+    fids = [m.getFrameId(f) for f in robot.keypoint_frames.values()]
+    kin = alm.BatchKinematics.make(m, fids)
+    assert kin is not None
+    q = np.random.default_rng(3).uniform(m.lowerPositionLimit, m.upperPositionLimit, (7, m.nq))
+    P, Jp = kin(q, True)
+    P0, _ = kin(q, False)
+    np.testing.assert_array_equal(P, P0)
+    for i in range(len(q)):
+        pin.computeJointJacobians(m, d, q[i])
+        for k, fid in enumerate(fids):
+            np.testing.assert_allclose(P[i, k], pin.updateFramePlacement(m, d, fid).translation, atol=1e-12)
+            jac = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            np.testing.assert_allclose(Jp[i, 3 * k : 3 * k + 3], jac, atol=1e-12)
