@@ -52,7 +52,7 @@ def main() -> None:
     ap.add_argument("--clips", default=os.environ.get("MIMICBENCH_CLIPS", default_clips))
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--no-fd", action="store_true")
-    ap.add_argument("--repeat", type=int, default=2, help="analytic solves per robot (best is reported)")
+    ap.add_argument("--repeat", type=int, default=3, help="solves per robot and mode (best is reported)")
     args = ap.parse_args()
     paths = [p for p in find_clips([Path(args.clips)]) if args.clip in p.name]
     if not paths:
@@ -95,7 +95,7 @@ def main() -> None:
         for mode in modes:
             cfg = dataclasses.replace(alm.Config(), gradient=mode)
             best = None
-            for _ in range(args.repeat if mode == "analytic" else 1):
+            for _ in range(args.repeat):
                 w0, c0 = time.perf_counter(), time.process_time()
                 r = alm.retarget(problem, cfg)
                 wall, cpu = time.perf_counter() - w0, time.process_time() - c0
@@ -107,12 +107,20 @@ def main() -> None:
             samples = lg.get("constraint_samples", 0)
             bound = r.iterations * samples * t_deriv * 1e-6
             rows[mode] = (wall, cpu)
+            n_grad = max(1, calls.get("jacobians", 0) // max(1, problem.n_frames))
             n_outer = len(lg.get("outer", []))
             print(
                 f"{name:6} {mode:8} {r.status:13} {wall:7.3f} {cpu:7.3f} {r.iterations:5d} {n_outer:5d} "
                 f"{lg.get('objective', float('nan')):10.6f} {samples:7d} {calls.get('rnea_derivatives', 0):7d} "
                 f"{calls.get('fd_rnea', 0):8d} {bound:7.3f} {lg.get('time_stretch', float('nan')):7.3f}"
             )
+            if mode == "analytic":
+                act = calls.get("rnea_derivatives", 0) / n_grad
+                print(
+                    f"{name:6} analytic: {n_grad} gradient evaluations, {act:.0f} of {samples} torque samples active "
+                    f"per gradient (torque derivatives only there, in both modes); keypoint Jacobians at all "
+                    f"{problem.n_frames} frames"
+                )
         line = f"{name}: one computeRNEADerivatives {t_deriv:.1f} us, one rnea {t_rnea:.1f} us"
         if "fd" in rows:
             line += f"; whole-solve speed-up analytic vs fd: wall x{rows['fd'][0] / rows['analytic'][0]:.1f}"
