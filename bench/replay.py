@@ -1,8 +1,12 @@
 """Physics validation: replay a planned motion on the MuJoCo robot standing on the floor.
 
 Protocol (issue 5): the robot floats freely on the floor, legs held at the standing posture by
-their position + velocity actuators, upper-body joints tracking the plan with PD (the robot's
-gains) plus the feed-forward of the plan's torque (RNEA of the fixed-base upper-body model). The
+their position + velocity actuators plus the feed-forward of the leg torques that hold that
+posture while the upper body moves (`leg_feed_forward`: free-flyer inverse dynamics, pelvis and
+feet still, the floor wrench split least-norm between the feet), upper-body joints tracking the
+plan with PD (the robot's gains) plus the feed-forward of the plan's torque (RNEA of the
+fixed-base upper-body model). A robot whose plan keeps the rigid-body ZMP inside the soles then
+sees that ZMP; PD alone let the legs sag and the robot lean until it tipped over a toe. The
 three actuators of a joint add up and MuJoCo clamps the sum at the joint's effort limit
 (`actuatorfrcrange`), so saturation is physical. 1 kHz. The robot starts standing at rest, moves
 to the motion's start posture and settles there (`settle_s`), plays the motion, then holds the
@@ -101,6 +105,8 @@ class ReplayModel:
         self.act_ff = np.array([aid(f"{j}_ff") for j in layout.tracked_joints], dtype=int)
         self.held_pos = np.array([aid(f"{j}_pos") for j in layout.held_joints], dtype=int)
         self.held_vel = np.array([aid(f"{j}_vel") for j in layout.held_joints], dtype=int)
+        ff_id = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_ff") for j in layout.held_joints]
+        self.held_ff = np.array(ff_id if all(i >= 0 for i in ff_id) else [], dtype=int)
         self.held_dadr = m.jnt_dofadr[hj].copy()
         # effort limit of each joint = its actuatorfrcrange (MuJoCo clamps the sum there)
         self.tracked_limit = np.abs(m.jnt_actfrcrange[tj]).max(axis=1)
@@ -135,7 +141,7 @@ class ReplayModel:
 
     def _check_actuators(self) -> None:
         m = self.model
-        used = np.concatenate([self.act_pos, self.act_vel, self.act_ff, self.held_pos, self.held_vel])
+        used = np.concatenate([self.act_pos, self.act_vel, self.act_ff, self.held_pos, self.held_vel, self.held_ff])
         ok = (
             (m.actuator_trntype[used] == mujoco.mjtTrn.mjTRN_JOINT)
             & (m.actuator_dyntype[used] == mujoco.mjtDyn.mjDYN_NONE)
@@ -196,8 +202,11 @@ class ReplayModel:
         for k, j in enumerate(layout.tracked_joints):
             spec.add_sensor(name=f"replay_jfrc{k}", type=S.mjSENS_JOINTACTFRC, objtype=O.mjOBJ_JOINT, objname=j)
 
-    def controls(self, q_ref: np.ndarray, qd_ref: np.ndarray, tau_ff: np.ndarray) -> np.ndarray:
-        """The open-loop control sequence [T, nu] for tracked-joint references [T, J]."""
+    def controls(
+        self, q_ref: np.ndarray, qd_ref: np.ndarray, tau_ff: np.ndarray, held_ff: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The open-loop control sequence [T, nu] for tracked-joint references [T, J] (and the
+        held joints' feed-forward [T, L], zero if None)."""
         T = len(q_ref)
         ctrl = np.zeros((T, self.model.nu))
         ctrl[:, self.act_pos] = q_ref
@@ -205,6 +214,10 @@ class ReplayModel:
         ctrl[:, self.act_ff] = tau_ff
         ctrl[:, self.held_pos] = np.asarray(self.layout.held_q, dtype=float)
         ctrl[:, self.held_vel] = 0.0
+        if held_ff is not None:
+            if len(self.held_ff) != len(self.held_vel):
+                raise ValueError("held-joint feed-forward needs a `<joint>_ff` motor on every held joint")
+            ctrl[:, self.held_ff] = held_ff
         return ctrl
 
     def initial_state(self, qpos0: np.ndarray, qvel0: np.ndarray | None = None) -> np.ndarray:
@@ -247,10 +260,11 @@ def simulate(
     qd_ref: np.ndarray,
     tau_ff: np.ndarray,
     qvel0: np.ndarray | None = None,
+    held_ff: np.ndarray | None = None,
 ) -> Trace:
     """Run the open-loop controls from `qpos0` (at rest unless `qvel0`), one step per row."""
     m = rm.model
-    ctrl = rm.controls(q_ref, qd_ref, tau_ff)
+    ctrl = rm.controls(q_ref, qd_ref, tau_ff, held_ff)
     s0 = rm.initial_state(qpos0, qvel0)
     t0 = time.perf_counter()
     state, sensordata = rollout.rollout(m, rm.data, s0[None], ctrl[None], skip_checks=False)
@@ -260,7 +274,8 @@ def simulate(
     s = rm.sensors
     qpos, qvel = states[:, rm.qpos_in_state], states[:, rm.qvel_in_state]
     tau_demand = sum(rm.demanded_torque(a, ctrl, qpos, qvel) for a in (rm.act_pos, rm.act_vel, rm.act_ff))
-    held = sum(rm.demanded_torque(a, ctrl, qpos, qvel) for a in (rm.held_pos, rm.held_vel))
+    held_acts = (rm.held_pos, rm.held_vel) + ((rm.held_ff,) if len(rm.held_ff) else ())
+    held = sum(rm.demanded_torque(a, ctrl, qpos, qvel) for a in held_acts)
     w = sd[:, s.floor_wrench]
     F = len(rm.foot_ids)
     C = max(rm.n_corners) if rm.n_corners else 0
@@ -484,6 +499,46 @@ def _feed_forward(model: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) ->
     return torques(model, q, qd, qdd)
 
 
+def leg_feed_forward(
+    robot: Any, q_up: np.ndarray, qd_up: np.ndarray, qdd_up: np.ndarray, every: int = 10
+) -> np.ndarray:
+    """Leg torques [T, L] (`robot.leg_joint_names` order) that hold the standing posture while the
+    upper body plays q_up, qd_up, qdd_up [T, J] (`robot.upper_joint_names` order): inverse dynamics
+    of the free-flyer model with the pelvis and the feet still,
+        M(q) a + h(q, v) = S^T tau + sum_feet J_foot^T f_foot,
+    the feet's wrenches f (world axes, at the sole body origins) the least-norm split of the
+    wrench the floor must supply (the base rows), tau_legs = the leg rows minus J^T f.
+    Without it the legs' PD sags under gravity and under the upper body's reaction (Talos
+    leans back 0.024 rad standing still, the centre of pressure moves with the lean) and the
+    robot no longer sees the plan's ZMP. Computed every `every` samples, linear in between."""
+    import pinocchio as pin
+
+    full = robot.full_model
+    data = full.createData()
+    q0 = np.asarray(robot.standing_q, dtype=float)
+    up = [full.joints[full.getJointId(j)] for j in robot.upper_joint_names]
+    iq = np.array([j.idx_q for j in up])
+    iv = np.array([j.idx_v for j in up])
+    legs = np.array([full.joints[full.getJointId(j)].idx_v for j in robot.leg_joint_names])
+    feet = [full.getFrameId(s.body) for s in robot.soles]
+    T = len(q_up)
+    rows = np.unique(np.r_[np.arange(0, T, max(1, every)), T - 1])
+    out = np.empty((len(rows), len(legs)))
+    q, v, a = q0.copy(), np.zeros(full.nv), np.zeros(full.nv)
+    for n, k in enumerate(rows):
+        q[iq], v[iv], a[iv] = q_up[k], qd_up[k], qdd_up[k]
+        tau = pin.rnea(full, data, q, v, a)
+        pin.computeJointJacobians(full, data, q)
+        pin.updateFramePlacements(full, data)
+        J = np.vstack([pin.getFrameJacobian(full, data, f, pin.LOCAL_WORLD_ALIGNED) for f in feet])  # [6F, nv]
+        f = np.linalg.lstsq(J[:, :6].T, tau[:6], rcond=None)[0]
+        out[n] = tau[legs] - J[:, legs].T @ f
+    if len(rows) == T:
+        return out
+    k = np.arange(T)
+    return np.stack([np.interp(k, rows, out[:, i]) for i in range(out.shape[1])], axis=1)
+
+
 def _hands(model: Any, frames: list[int], q: np.ndarray) -> np.ndarray:
     """Positions [T, H, 3] of frames in the fixed-base (pelvis) model at each row of q."""
     import pinocchio as pin
@@ -509,6 +564,7 @@ def replay(
     blend_s: float = 0.6,
     qvel0: np.ndarray | None = None,
     model: ReplayModel | None = None,
+    leg_feedforward: bool = True,
 ) -> ReplayResult:
     """Replay `motion` (joints: the robot's upper body, any order) on `robot` and score it.
 
@@ -556,9 +612,14 @@ def replay(
     upper = robot.upper_model
     # the fixed-base upper model orders joints as upper_joint_names (== names)
     tau_ff = _feed_forward(upper, q_ref, qd_ref, qdd_ref)
+    held_ff = None
+    if leg_feedforward:
+        lf = leg_feed_forward(robot, q_ref, qd_ref, qdd_ref)
+        order = [robot.leg_joint_names.index(j) for j in rm.layout.held_joints]
+        held_ff = lf[:, order]
     qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
     qpos0[rm.tracked_qadr] = q_ref[0]
-    tr = simulate(rm, qpos0, q_ref, qd_ref, tau_ff, qvel0)
+    tr = simulate(rm, qpos0, q_ref, qd_ref, tau_ff, qvel0, held_ff)
 
     step = max(1, int(round(1.0 / (hand_rate_hz * dt))))
     rows = np.arange(n_settle, n_settle + n_motion + 1, step)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from bench.clips import find_clips
 from bench.pipeline import retarget_clip
 from bench.replay import replay
 
@@ -16,9 +17,11 @@ FAST = "cmu_05_06_dance_pirouettes_jete_fast.bvh"
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "upstream, not the replay: with the legs' kd = 0.4 x effort both robots rock backwards and "
-        "tip under this clip's upper-body motion (kd x 3 keeps them up), and the kinematic plan ends "
-        "by jumping to the rest posture in one frame (Talos: 16x its velocity limit)"
+        "the kinematic plan itself, not the replay: on cmu_05_12 it exceeds Talos' velocity limits "
+        "16.6x and its torque limits 6.3x (G1: torque 5.4x) and ends by jumping to the rest posture "
+        "in one frame; its rigid-body ZMP (pinocchio RNEA, legs at standing) leaves the soles by "
+        "2.1 m (Talos) and 86 m (G1) at that jump. With the leg feed-forward Talos stays up "
+        "(joint RMSE 0.056 rad), G1 falls at the final jump (t = 11.2 s)"
     ),
 )
 @pytest.mark.parametrize("robot", ["talos", "g1"])
@@ -26,6 +29,21 @@ def test_slow_clip_kinematic_plan_replays_upright(clips_dir, robot):
     rt = retarget_clip(clips_dir / SLOW, robot, "kinematic")
     m = replay(rt.robot, rt.result.motion, human=rt.human).metrics
     assert not m["fell"]
+    assert m["min_zmp_margin_m"] > 0.0
+    assert m["joint_rmse_rad"] < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["talos", "g1"])
+def test_alm_plan_of_a_demo_clip_replays_upright(robot):
+    """A plan certified within the torque, velocity and position limits, whose rigid-body ZMP
+    stays inside the soles (Talos 12 mm, G1 50 mm from the edge), does not tip the robot."""
+    clip = next(p for p in find_clips([]) if p.stem == "demo_slow_reach")
+    rt = retarget_clip(clip, robot, "alm")
+    assert rt.plan.max_torque_ratio <= 1.0 + 1e-6 and rt.plan.max_velocity_ratio <= 1.0 + 1e-6
+    m = replay(rt.robot, rt.result.motion).metrics
+    assert not m["fell"]
+    assert m["pelvis_drop_m"] < 0.02
     assert m["min_zmp_margin_m"] > 0.0
     assert m["joint_rmse_rad"] < 0.05
 

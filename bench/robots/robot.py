@@ -216,8 +216,13 @@ class Robot:
             if j not in self.joint_names:
                 raise BadInput(f"gains: {j!r} is not an actuated joint", self.spec.path)
         effort = dict(zip(self.joint_names, self.full_limits.tau_max, strict=True))
-        kp = {j: float(g.kp.get(j, g.kp_per_effort * effort[j])) for j in self.joint_names}
-        kd = {j: float(g.kd.get(j, g.kd_per_effort * effort[j])) for j in self.joint_names}
+        legs = set(self.leg_joint_names)
+
+        def rule(j: str, per_effort: float, legs_per_effort: float | None) -> float:
+            return (legs_per_effort if j in legs and legs_per_effort is not None else per_effort) * effort[j]
+
+        kp = {j: float(g.kp.get(j, rule(j, g.kp_per_effort, g.legs_kp_per_effort))) for j in self.joint_names}
+        kd = {j: float(g.kd.get(j, rule(j, g.kd_per_effort, g.legs_kd_per_effort))) for j in self.joint_names}
         return kp, kd
 
     def _per_joint(self, values: np.ndarray) -> dict[str, float]:

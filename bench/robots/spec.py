@@ -52,6 +52,9 @@ class Gains:
     kd_per_effort: float = 0.4
     kp: dict[str, float] = field(default_factory=dict)
     kd: dict[str, float] = field(default_factory=dict)
+    # the rule for the leg joints (those the replay holds at the standing posture); None: as above
+    legs_kp_per_effort: float | None = None
+    legs_kd_per_effort: float | None = None
 
 
 @dataclass(frozen=True)
@@ -189,8 +192,12 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
     if not soles:
         raise r.fail("soles", "need at least one sole")
     gains_t = r.get(raw, "gains", dict, "", {})
-    r.known(gains_t, {"kp_per_effort", "kd_per_effort", "kp", "kd"}, "gains")
+    r.known(gains_t, {"kp_per_effort", "kd_per_effort", "kp", "kd", "legs"}, "gains")
+    legs_t = r.get(gains_t, "legs", dict, "gains", {})
+    r.known(legs_t, {"kp_per_effort", "kd_per_effort"}, "gains.legs")
     gains = Gains(
+        legs_kp_per_effort=r.get(legs_t, "kp_per_effort", float, "gains.legs", None),
+        legs_kd_per_effort=r.get(legs_t, "kd_per_effort", float, "gains.legs", None),
         kp_per_effort=r.get(gains_t, "kp_per_effort", float, "gains", 10.0),
         kd_per_effort=r.get(gains_t, "kd_per_effort", float, "gains", 0.4),
         kp=r.floats(gains_t, "kp", "gains"),
