@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from bench.errors import BadInput
 from bench.robots import load_robot, robot_names
 from bench.robots.agreement import body_agreement, inverse_dynamics_diff
 from bench.robots.standing import stand
@@ -164,3 +165,23 @@ def test_tiny_robot_agrees_and_stands(tiny_dir: Path) -> None:
     result = stand(robot, duration_s=3.0)
     assert result.stood, result.reason
     assert result.zmp_margin_m > 0.0
+
+
+def test_leg_gains_table(tiny_dir: Path) -> None:
+    """`[gains.legs]` sets the leg joints' rule, the upper body keeps `[gains]`; MuJoCo gets both."""
+    text = TOML.replace(
+        "[[soles]]", "[gains]\nkd_per_effort = 0.5\n\n[gains.legs]\nkd_per_effort = 2.0\n\n[[soles]]", 1
+    )
+    (tiny_dir / "tiny.toml").write_text(text)
+    robot = load_robot("tiny")
+    effort = robot.effort
+    for j in robot.leg_joint_names:
+        assert robot.kd[j] == pytest.approx(2.0 * effort[j]) and robot.kp[j] == pytest.approx(10.0 * effort[j])
+    for j in robot.upper_joint_names:
+        assert robot.kd[j] == pytest.approx(0.5 * effort[j])
+    m = robot.mj_model()
+    knee = m.actuator("left_knee_vel")
+    assert knee.gainprm[0] == pytest.approx(2.0 * effort["left_knee"])
+    (tiny_dir / "tiny.toml").write_text(text.replace("kd_per_effort = 2.0", "kv = 2.0"))
+    with pytest.raises(BadInput, match="gains.legs"):
+        load_robot("tiny")
