@@ -18,8 +18,6 @@ WIDTH, HEIGHT = 320, 400
 
 
 def render(run_dir: Path, clip: str, robot_name: str, out_png: Path) -> Path:
-    import mujoco
-
     from bench.replay import replay_model
     from bench.results import read_table, write_atomic
     from bench.robots import load_robot
@@ -35,24 +33,28 @@ def render(run_dir: Path, clip: str, robot_name: str, out_png: Path) -> Path:
                     runs.append((str(r["method"]), f["snap_times"].copy(), f["snap_qpos"].copy()))
     if not runs:
         raise RuntimeError(f"no snapshot states for {clip} on {robot_name}")
-    model = replay_model(load_robot(robot_name)).model
-    data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, HEIGHT, WIDTH)
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.azimuth, camera.elevation = 200.0, -12.0
+    # dm_control's Physics + MovableCamera: it picks the GL backend from MUJOCO_GL and owns the
+    # rendering context (wrapping the mujoco.MjModel is needed with mujoco 4: from_model on the raw
+    # binding fails with "'MjData' object has no attribute '_data'").
+    from dm_control import mujoco as dm_mujoco
+    from dm_control.mujoco import wrapper
+
+    physics = dm_mujoco.Physics.from_model(wrapper.MjModel(replay_model(load_robot(robot_name)).model))
+    camera = dm_mujoco.MovableCamera(physics, HEIGHT, WIDTH)
     images = []
     for _, _, qpos in runs:
         row = []
         for q in qpos:
-            data.qpos[:] = q
-            mujoco.mj_forward(model, data)
-            camera.lookat[:] = [q[0], q[1], 0.75 * max(q[2], 0.3)]
-            camera.distance = 2.2 * max(q[2], 0.5) + 0.8
-            renderer.update_scene(data, camera)
-            row.append(renderer.render().copy())
+            with physics.reset_context():
+                physics.data.qpos[:] = q
+            camera.set_pose(
+                lookat=np.array([q[0], q[1], 0.75 * max(q[2], 0.3)]),
+                distance=2.2 * max(q[2], 0.5) + 0.8,
+                azimuth=200.0,
+                elevation=-12.0,
+            )
+            row.append(camera.render().copy())
         images.append(row)
-    renderer.close()
 
     import matplotlib
 
