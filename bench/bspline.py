@@ -51,18 +51,28 @@ class Basis(NamedTuple):
     matrices: tuple[sp.csr_array, sp.csr_array, sp.csr_array]  # the same as sparse [n, n_coef]
 
 
+def _derivative_operator(t: np.ndarray, k: int) -> sp.csr_array:
+    """D with (D @ C) the coefficients of the derivative spline on t[1:-1] (degree k - 1):
+    D[i] = k / (t[i+k+1] - t[i+1]) (e_{i+1} - e_i), sparse (scipy's derivative of the identity
+    spline is dense, O(n_coef^2))."""
+    nc = len(t) - k - 1
+    i = np.arange(nc - 1)
+    a = k / (t[i + k + 1] - t[i + 1])
+    rows, cols = np.concatenate([i, i]), np.concatenate([i, i + 1])
+    return sp.csr_array((np.concatenate([-a, a]), (rows, cols)), shape=(nc - 1, nc))
+
+
 def basis(knots: np.ndarray, times: np.ndarray, k: int = DEGREE) -> Basis:
-    """Values and first two derivatives of the basis at `times` (scipy design matrices; the
-    derivatives through scipy's derivative splines of the identity-coefficient spline)."""
+    """Values and first two derivatives of the basis at `times` (scipy design matrices of the
+    spline and of its derivative splines, chained with the sparse derivative operators)."""
     times = np.clip(np.asarray(times, dtype=float), knots[k], knots[-k - 1])
-    nc = n_coefficients(knots, k)
-    ident = BSpline(knots, np.eye(nc), k)
     mats = [BSpline.design_matrix(times, knots, k)]
+    t, op = knots, None
     for nu in (1, 2):
-        der = ident.derivative(nu)
-        nd = len(der.t) - der.k - 1
-        dm = BSpline.design_matrix(times, der.t, der.k)
-        mats.append(sp.csr_array(dm @ sp.csr_array(der.c[:nd])))
+        d = _derivative_operator(t, k - nu + 1)
+        op = d if op is None else d @ op
+        t = t[1:-1]
+        mats.append(sp.csr_array(BSpline.design_matrix(times, t, k - nu) @ op))
     m = n_intervals(knots, k)
     span = np.clip(np.searchsorted(knots, times, side="right") - k - 1, 0, m - 1)
     locals_ = []
@@ -81,16 +91,8 @@ def derivative_coefficients(knots: np.ndarray, k: int = DEGREE) -> tuple[np.ndar
     a_i = k / (t_{i+k+1} - t_{i+1}) (scipy's derivative spline of the identity). Returns a [n_coef-1]
     and the derivative spline's knots. By the convex-hull property, |D @ C| <= v bounds |qd(t)|
     everywhere."""
-    nc = n_coefficients(knots, k)
-    der = BSpline(knots, np.eye(nc), k).derivative(1)
-    d = der.c[: nc - 1]
-    a = np.diag(d, 1).copy()
-    expect = np.zeros_like(d)
-    i = np.arange(nc - 1)
-    expect[i, i], expect[i, i + 1] = -a, a
-    if not np.allclose(d, expect, rtol=1e-12, atol=1e-9 * np.abs(a).max()):
-        raise AssertionError("unexpected derivative-spline structure")
-    return a, der.t
+    d = _derivative_operator(knots, k)  # tests/test_bspline.py checks it against scipy's derivative
+    return d.diagonal(1).copy(), knots[1:-1]
 
 
 def evaluate(bas: Basis, coefs: np.ndarray, nu: int = 0) -> np.ndarray:
@@ -182,7 +184,8 @@ class BandAssembler:
                 flat = d[ok][None, :] * self.n + cols
                 keep = cols < self.n  # row (i + delta) must exist too
                 keep &= (np.arange(self.n_coef)[:, None] + delta) < self.n_coef
-                self._kron_idx.append((np.flatnonzero(ok.reshape(-1)), flat, keep))
+                # precomputed: which entries of P[:, sel] (flattened) land where in ab
+                self._kron_idx.append((np.flatnonzero(ok.reshape(-1)), flat[keep], np.flatnonzero(keep)))
         flat_ab = ab.reshape(-1)
         mflat = mats.reshape(n, j * j)
         rows = np.arange(n)
@@ -192,9 +195,8 @@ class BandAssembler:
             coef = (span[:, None] + r[None, :]).reshape(-1)
             W = sp.csr_array((w, (coef, np.repeat(rows, kp - delta))), shape=(self.n_coef, n))
             P = W @ mflat  # [n_coef, J*J]
-            sel, flat, keep = self._kron_idx[delta]
-            vals = P[:, sel]
-            flat_ab[flat[keep]] += vals[keep]
+            sel, dest, src = self._kron_idx[delta]
+            flat_ab[dest] += P[:, sel].reshape(-1)[src]
 
     def add_kron_diag(self, ab: np.ndarray, span: np.ndarray, b: np.ndarray, weights: np.ndarray) -> None:
         """ab += sum_n kron(b_n b_n^T, diag(weights_n)), weights [n, J]: the same sparse products

@@ -35,7 +35,7 @@ from bench import bspline
 from bench.errors import BadInput
 from bench.motion import Motion
 from bench.problem import Problem
-from bench.retime import retime
+from bench.retime import retime, torque_stretch
 from methods import MethodResult
 
 CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
@@ -53,6 +53,8 @@ class Config:
     slowdown_factor: float = 1.3
     lead_s: float | None = None  # lead-in/out from/to the rest postures, s (None: from the distance)
     lead_min_s: float = 0.5
+    torque_retime: bool = True  # also stretch where the initial guess needs > target x tau_max (see bench.retime)
+    torque_retime_target: float = 0.8
     margin: float = 0.995  # the solver aims at this fraction of each torque and speed limit
     q_margin_rad: float = 1e-4  # and this far inside the position bounds
     sigma0: float = 10.0  # eq. (16): initial penalty
@@ -61,6 +63,7 @@ class Config:
     sigma_growth: Literal["always", "stall"] = "always"  # grow every outer iteration (the seed) or on stalls
     max_outer: int = 12
     max_inner: int = 12
+    refine_sigma_drop: float = 10.0  # on refinement (new rows, zero multipliers), sigma <- max(sigma0, sigma / this)
     feas_tol: float = 2e-4  # ||psi||_inf (normalised by the limits) at convergence
     accel_weight: float = 1e-5  # regulariser: weight of mean ||qdd||^2 (rad^2/s^4); also damps inter-sample wiggle
     max_refinements: int = 5
@@ -592,10 +595,46 @@ def _check_config(cfg: Config) -> None:
         (cfg.check_rate_hz > 0 and cfg.fd_step > 0 and cfg.lead_min_s >= 0, "rates, steps and times must be > 0"),
         (cfg.lead_s is None or cfg.lead_s >= 0, "lead_s must be >= 0"),
         (cfg.time_scale > 0 and cfg.slowdown_factor >= 1 and cfg.slowdown_retries >= 0, "bad slowdown settings"),
+        (0 < cfg.torque_retime_target <= 1, "torque_retime_target must be in (0, 1]"),
+        (cfg.refine_sigma_drop >= 1, "refine_sigma_drop must be >= 1"),
     ]
     for ok, msg in bad:
         if not ok:
             raise BadInput(f"alm: {msg}")
+
+
+def _setup(problem: Problem, cfg: Config, q_clip: np.ndarray, frame_times: np.ndarray, lead_out: float):
+    """The spline basis, the sample grids, the solver and its initial guess for one time axis."""
+    lim = problem.limits
+    J = problem.n_joints
+    t_end = float(frame_times[-1] + lead_out)
+
+    # 2. the spline basis and the sample grids
+    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
+    m_int = bspline.n_intervals(knots)
+    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
+    lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
+    hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    solver = _Solver(problem, cfg, knots, frame_times, cons_times, lo, hi)
+    solver.set_bounds_x()
+
+    # initial guess: the spline closest to the re-timed q_c clipped to the bounds (the quadratic
+    # part of L), so no coefficient needs clipping
+    nfix = bspline.N_FIXED * J
+    c0 = np.zeros((solver.nc, J))
+    c0[: bspline.N_FIXED] = problem.q_start
+    c0[-bspline.N_FIXED :] = problem.q_end
+    fm = solver.frames.matrices[0]
+    q_fit = np.clip(q_clip, solver.lo, solver.hi)
+    rm = solver.reg.matrices[2]
+    rhs = fm.T @ (2 * solver.w_track * (q_fit - fm @ c0)) - rm.T @ (2 * solver.w_acc * (rm @ c0))
+    rhs = rhs.reshape(-1)[nfix:-nfix]
+    ab0 = solver.band.free(solver.ab_const)
+    ab0[0] += 1e-10
+    x = cho_solve_banded((cholesky_banded(ab0, lower=True), True), rhs)
+    x = np.clip(x, solver.lo_x, solver.hi_x)
+    return solver, x, knots, t_end
 
 
 def _solve(problem: Problem, config: Config) -> MethodResult:
@@ -642,33 +681,22 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
     else:
         lead_in = lead_out = float(cfg.lead_s)
     frame_times = lead_in + cfg.time_scale * rt.times
-    t_end = float(frame_times[-1] + lead_out)
-
-    # 2. the spline basis and the sample grids
-    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
-    m_int = bspline.n_intervals(knots)
-    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
-    lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
-    hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
-    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
-    solver = _Solver(problem, cfg, knots, frame_times, cons_times, lo, hi)
-    solver.set_bounds_x()
-
-    # initial guess: the spline closest to the re-timed q_c clipped to the bounds (the quadratic
-    # part of L), so no coefficient needs clipping
-    nfix = bspline.N_FIXED * J
-    c0 = np.zeros((solver.nc, J))
-    c0[: bspline.N_FIXED] = problem.q_start
-    c0[-bspline.N_FIXED :] = problem.q_end
-    fm = solver.frames.matrices[0]
-    q_fit = np.clip(q_clip, solver.lo, solver.hi)
-    rm = solver.reg.matrices[2]
-    rhs = fm.T @ (2 * solver.w_track * (q_fit - fm @ c0)) - rm.T @ (2 * solver.w_acc * (rm @ c0))
-    rhs = rhs.reshape(-1)[nfix:-nfix]
-    ab0 = solver.band.free(solver.ab_const)
-    ab0[0] += 1e-10
-    x = cho_solve_banded((cholesky_banded(ab0, lower=True), True), rhs)
-    x = np.clip(x, solver.lo_x, solver.hi_x)
+    solver, x, knots, t_end = _setup(problem, cfg, q_clip, frame_times, lead_out)
+    torque_factor = np.ones(len(frame_times) - 1)
+    if cfg.torque_retime:
+        # Algorithm 1 for torque: where the initial guess (the re-timed q_c's spline) needs more than
+        # torque_retime_target x the limit, slow that stretch down and start again from it
+        cons = solver.reg
+        C = solver.coefs(x)
+        qs, vs, as_ = (bspline.evaluate(cons, C, nu) for nu in range(3))
+        tau = _rnea_all(solver.model, solver.data, qs, vs, as_, np.empty_like(qs))
+        grav = np.array([pin.computeGeneralizedGravity(solver.model, solver.data, q) for q in qs])
+        new_times, torque_factor = torque_stretch(
+            cons.times, tau, grav, lim.tau_max, frame_times, target=cfg.torque_retime_target, window_s=cfg.knot_dt
+        )
+        if torque_factor.max() > 1.0:
+            frame_times = new_times
+            solver, x, knots, t_end = _setup(problem, cfg, q_clip, frame_times, lead_out)
     t_setup = time.perf_counter() - t0
 
     # 3-6. ALM, then certification with refinement
@@ -690,13 +718,12 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         # by the convex-hull property bounds q(t) at every instant (a change of <= feas_tol rad)
         x = np.clip(x, np.tile(lim.q_min, len(x) // J), np.tile(lim.q_max, len(x) // J))
         spl = bspline.spline(knots, solver.coefs(x))
-        # the independent 1 kHz check first; only when it sees a torque over the limit does the
-        # solver's own dense pass look for where (every violating peak, not just the worst)
-        cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
-        worst_t, worst_v = cert["max_torque_ratio"], cert["max_velocity_ratio"]
+        # one 1 kHz pass per round: the solver's own (it locates every violating peak); the
+        # independent plan check then certifies the round that ends the loop
+        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
+        worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
         new_times = np.array([])
         if outcome.converged and worst_t > 1.0 and ref < cfg.max_refinements:
-            chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
             new_times = _violating_times(chk, 1.0)
         if len(new_times):
             # the peak itself and its knot interval densified (8 samples): one round per region
@@ -715,12 +742,14 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             }
         )
         if not outcome.converged or len(new_times) == 0 or ref == cfg.max_refinements:
+            cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
             break
         # warm start: keep the multipliers of the old samples, zeros for the new ones
         old = solver.cons.times
         merged = np.concatenate([old, new_times])
         order = np.argsort(merged, kind="stable")
         solver.set_constraint_times(merged)
+        rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
         lam = (
             _extend(lam[0], order, len(old)),
             lam[1],
@@ -736,6 +765,8 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             "frame_times": frame_times.tolist(),
             "algorithm1_stretch": rt.time_stretch,
             "algorithm1_worst_joint": names[rt.worst_joint] if rt.worst_joint >= 0 else None,
+            "torque_stretch_max": float(torque_factor.max()),
+            "torque_stretched_intervals": int((torque_factor > 1.0).sum()),
             "lead_in_s": lead_in,
             "lead_out_s": lead_out,
             "time_stretch": motion.duration_s / problem.duration_s,
@@ -766,7 +797,7 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
         return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
     # why not: a limit no timing can meet (static torque), or a solve that stopped early
-    chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
+    # (`chk`: the dense pass of the spline `cert` checked)
     joint = int(np.argmax(np.maximum(chk.tau_ratio.max(axis=0), chk.qd_ratio.max(axis=0))))
     sol_static = _static_over(problem, spl(chk.times[::10]))
     if sol_static.max() > 1.0 or names[joint] in static_joints:

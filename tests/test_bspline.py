@@ -106,3 +106,18 @@ def test_band_assembler_equals_dense_sum(knots, layout):
     # the free part is the dense matrix without the first/last three coefficients' rows and columns
     nf = bspline.N_FIXED * j
     assert np.allclose(_band_to_dense(ba.free(ab)), dense[nf:-nf, nf:-nf], atol=1e-10)
+
+
+def test_derivative_operator_equals_scipys_derivative_spline():
+    """The sparse derivative coefficients a_i (C[i+1] - C[i]) and knots against scipy's own
+    derivative spline, on uneven clamped knots."""
+    from scipy.interpolate import BSpline
+
+    inner = np.cumsum(np.r_[0.0, np.random.default_rng(4).uniform(0.02, 0.07, 40)])
+    knots = np.r_[np.zeros(4), inner, np.full(4, inner[-1])]
+    nc = bspline.n_coefficients(knots)
+    C = np.random.default_rng(5).normal(size=(nc, 3))
+    der = BSpline(knots, C, bspline.DEGREE).derivative(1)
+    a, dknots = bspline.derivative_coefficients(knots)
+    np.testing.assert_allclose(a[:, None] * np.diff(C, axis=0), der.c[: nc - 1], rtol=1e-12, atol=1e-10)
+    np.testing.assert_array_equal(dknots, der.t)

@@ -46,3 +46,22 @@ def test_slow_motion_keeps_its_timing_and_safety_factor_slows_it():
     assert retime(q, 50.0, np.array([1.0]), safety=0.25).time_stretch == 2.0
     with pytest.raises(ValueError):
         retime(q, 50.0, np.array([1.0]), safety=0.0)
+
+
+def test_torque_stretch_meets_the_target_by_the_inverse_square_law():
+    """One joint, gravity 2, dynamic part 18 over the middle interval, limit 10, target 0.8: the
+    stretch s solves 2 + 18 / s^2 = 8, s = sqrt(3); a sample whose gravity alone is over the target
+    is left alone; the intervals next to the peak's sample slow with it, the others keep their length."""
+    from bench.retime import torque_stretch
+
+    ts = np.linspace(0.0, 1.0, 11)  # samples every 0.1 s
+    tau_static = np.full((11, 1), 2.0)
+    tau = tau_static.copy()
+    tau[5] += 18.0
+    tau_static[9] = tau[9] = 9.0  # gravity at 0.9 x the limit: no timing helps
+    frames = np.array([0.0, 0.25, 0.45, 0.55, 0.75, 1.0])
+    new, factor = torque_stretch(ts, tau, tau_static, np.array([10.0]), frames, target=0.8, window_s=0.0)
+    r3 = np.sqrt(3.0)
+    np.testing.assert_allclose(factor, [1.0, r3, r3, r3, 1.0])
+    np.testing.assert_allclose(np.diff(new), np.diff(frames) * factor)
+    assert abs(2.0 + 18.0 / factor[2] ** 2 - 8.0) < 1e-12
