@@ -166,7 +166,22 @@ class BandAssembler:
                 cols = (intervals[rows, None] * j + np.arange(w)[None, :]).reshape(-1)
                 ab[:, cols] += local[rows].transpose(1, 0, 2).reshape(self.u + 1, -1)
 
-    def add_kron(self, ab: np.ndarray, span: np.ndarray, b: np.ndarray, mats: np.ndarray) -> None:
+    def kron_weights(self, span: np.ndarray, b: np.ndarray) -> list[sp.csr_array]:
+        """The sparse [n_coef, n] products B_n[i] B_n[i + delta] of add_kron, one per delta: a
+        fixed sample grid can build them once."""
+        n, kp = b.shape
+        rows = np.arange(n)
+        out = []
+        for delta in range(kp):
+            r = np.arange(kp - delta)
+            w = (b[:, : kp - delta] * b[:, delta:]).reshape(-1)
+            coef = (span[:, None] + r[None, :]).reshape(-1)
+            out.append(sp.csr_array((w, (coef, np.repeat(rows, kp - delta))), shape=(self.n_coef, n)))
+        return out
+
+    def add_kron(
+        self, ab: np.ndarray, span: np.ndarray, b: np.ndarray, mats: np.ndarray, weights: list | None = None
+    ) -> None:
         """ab += sum_n kron(b_n b_n^T, mats_n) (mats_n [J, J] symmetric), straight into the band.
 
         The entry between coefficients i and i + delta is sum_n B_n[i] B_n[i + delta] mats_n: for each
@@ -188,13 +203,10 @@ class BandAssembler:
                 self._kron_idx.append((np.flatnonzero(ok.reshape(-1)), flat[keep], np.flatnonzero(keep)))
         flat_ab = ab.reshape(-1)
         mflat = mats.reshape(n, j * j)
-        rows = np.arange(n)
+        if weights is None:
+            weights = self.kron_weights(span, b)
         for delta in range(kp):
-            r = np.arange(kp - delta)
-            w = (b[:, : kp - delta] * b[:, delta:]).reshape(-1)
-            coef = (span[:, None] + r[None, :]).reshape(-1)
-            W = sp.csr_array((w, (coef, np.repeat(rows, kp - delta))), shape=(self.n_coef, n))
-            P = W @ mflat  # [n_coef, J*J]
+            P = weights[delta] @ mflat  # [n_coef, J*J]
             sel, dest, src = self._kron_idx[delta]
             flat_ab[dest] += P[:, sel].reshape(-1)[src]
 

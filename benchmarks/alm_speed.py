@@ -28,11 +28,37 @@ from bench.robots import load_robot  # noqa: E402
 from methods import alm  # noqa: E402
 
 
-def per_call_us(fn, n: int = 2000) -> float:
-    t = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t) / n * 1e6
+def per_call_us(fn, n: int = 2000, repeat: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t) / n * 1e6)
+    return best
+
+
+class GradientTimer:
+    """Wall time spent in the solver's gradient evaluations (evaluate with need_grad=True)."""
+
+    def __init__(self):
+        self.calls, self.seconds = 0, 0.0
+        self._orig = alm._Solver.evaluate
+        timer = self
+
+        def timed(solver, x, lam, rho, need_grad):
+            if not need_grad:
+                return timer._orig(solver, x, lam, rho, need_grad)
+            t = time.perf_counter()
+            out = timer._orig(solver, x, lam, rho, need_grad)
+            timer.seconds += time.perf_counter() - t
+            timer.calls += 1
+            return out
+
+        alm._Solver.evaluate = timed
+
+    def close(self):
+        alm._Solver.evaluate = self._orig
 
 
 def _bare_solver(problem, cfg):
@@ -96,17 +122,21 @@ def main() -> None:
             cfg = dataclasses.replace(alm.Config(), gradient=mode)
             best = None
             for _ in range(args.repeat):
+                gt = GradientTimer()
                 w0, c0 = time.perf_counter(), time.process_time()
-                r = alm.retarget(problem, cfg)
-                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                try:
+                    r = alm.retarget(problem, cfg)
+                finally:
+                    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                    gt.close()
                 if best is None or wall < best[1]:
-                    best = (r, wall, cpu)
-            r, wall, cpu = best
+                    best = (r, wall, cpu, gt.seconds / max(1, gt.calls) * 1e3)
+            r, wall, cpu, grad_ms = best
             lg = r.log
             calls = lg.get("pinocchio_calls", {})
             samples = lg.get("constraint_samples", 0)
             bound = r.iterations * samples * t_deriv * 1e-6
-            rows[mode] = (wall, cpu)
+            rows[mode] = (wall, cpu, grad_ms)
             n_grad = max(1, calls.get("jacobians", 0) // max(1, problem.n_frames))
             n_outer = len(lg.get("outer", []))
             print(
@@ -121,10 +151,12 @@ def main() -> None:
                     f"per gradient (torque derivatives only there, in both modes); keypoint Jacobians at all "
                     f"{problem.n_frames} frames"
                 )
+            print(f"{name:6} {mode}: one gradient evaluation (merit, gradient, GN band) {grad_ms:.2f} ms")
         line = f"{name}: one computeRNEADerivatives {t_deriv:.1f} us, one rnea {t_rnea:.1f} us"
         if "fd" in rows:
             line += f"; whole-solve speed-up analytic vs fd: wall x{rows['fd'][0] / rows['analytic'][0]:.1f}"
             line += f", cpu x{rows['fd'][1] / rows['analytic'][1]:.1f}"
+            line += f"; per gradient evaluation x{rows['fd'][2] / rows['analytic'][2]:.1f}"
         print(line)
 
 

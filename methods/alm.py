@@ -174,6 +174,7 @@ class _Solver:
         self.kin = BatchKinematics.make(self.model, self.fids)
         self.N = problem.n_frames
         self.frames = bspline.basis(knots, frame_times)
+        self.kron_w = self.band.kron_weights(self.frames.span, self.frames.b)
         self.reg = bspline.basis(knots, cons_times)
         self.lo, self.hi = lo, hi
         self.tau_lim = cfg.margin * problem.limits.tau_max
@@ -321,8 +322,9 @@ class _Solver:
         act_t = near[0][0] | near[0][1]
         rows_t = np.flatnonzero(act_t.any(axis=1))
         ab = self.ab_const.copy()
-        jtj = np.einsum("nki,nkj->nij", Jp, Jp) * (2 * self.w_kp)
-        self.band.add_kron(ab, f.span, f.b, jtj)
+        jtj = np.matmul(Jp.transpose(0, 2, 1), Jp)
+        jtj *= 2 * self.w_kp
+        self.band.add_kron(ab, f.span, f.b, jtj, self.kron_w)
         if len(rows_t):
             A, Bv, M = self.tau_derivatives(qs[rows_t], vs[rows_t], as_[rows_t])
             wt = w_t[rows_t]
