@@ -1,7 +1,7 @@
 """The seed paper's Fig. 2 for one joint (default: the right elbow).
 
 (a) the human-derived q_c on the clip's own time axis, (b) q_c on the re-timed axis t_n of
-Algorithm 1 (the motion's frame_times), (c) the optimised q(t), each with the joint's position
+Algorithm 1 and the torque stretch (the motion's frame_times), (c) the optimised q(t), each with the joint's position
 limits; (c) also shows the joint speed against its limit. matplotlib, Agg backend, one PNG.
 """
 
