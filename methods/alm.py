@@ -720,12 +720,15 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         # by the convex-hull property bounds q(t) at every instant (a change of <= feas_tol rad)
         x = np.clip(x, np.tile(lim.q_min, len(x) // J), np.tile(lim.q_max, len(x) // J))
         spl = bspline.spline(knots, solver.coefs(x))
-        # one 1 kHz pass per round: the solver's own (it locates every violating peak); the
-        # independent plan check then certifies the round that ends the loop
-        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
-        worst_t, worst_v = float(chk.tau_ratio.max()), float(chk.qd_ratio.max())
+        # the independent 1 kHz check first (one pass when it passes, as in most rounds that end
+        # the loop); only when it sees a torque over the limit does the solver's own dense pass
+        # look for where (every violating peak, not just the worst)
+        cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
+        worst_t, worst_v = cert["max_torque_ratio"], cert["max_velocity_ratio"]
         new_times = np.array([])
+        chk = None
         if outcome.converged and worst_t > 1.0 and ref < cfg.max_refinements:
+            chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
             new_times = _violating_times(chk, 1.0)
         if len(new_times):
             # the peak itself and its knot interval densified (8 samples): one round per region
@@ -744,7 +747,6 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             }
         )
         if not outcome.converged or len(new_times) == 0 or ref == cfg.max_refinements:
-            cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
             break
         # warm start: keep the multipliers of the old samples, zeros for the new ones
         old = solver.cons.times
@@ -799,7 +801,8 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
             msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
         return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
     # why not: a limit no timing can meet (static torque), or a solve that stopped early
-    # (`chk`: the dense pass of the spline `cert` checked)
+    if chk is None:
+        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
     joint = int(np.argmax(np.maximum(chk.tau_ratio.max(axis=0), chk.qd_ratio.max(axis=0))))
     sol_static = _static_over(problem, spl(chk.times[::10]))
     if sol_static.max() > 1.0 or names[joint] in static_joints:
