@@ -632,6 +632,9 @@ def replay(
         "pelvis frame (fixed-base upper-body kinematics)"
     )
     metrics["robot"] = robot.name
+    metrics["leg_control_is"] = "PD to the standing posture" + (
+        " + inverse-dynamics feed-forward (bench.replay.leg_feed_forward)" if held_ff is not None else ""
+    )
     metrics["rollout_wall_time_s"] = tr.wall_time_s
     metrics["model_build_s"] = build_s
     written = None
