@@ -20,6 +20,11 @@ constrained. Velocity is constrained exactly (qd is quadratic per piece: its ext
 added as constraint times until none exceeds); torque on the plan check's 1 kHz grid plus every
 frame. Each stage imposes (1 - margin) x its limit at its constraint times and is done when the
 curve stays within (1 - margin / 2) x the limit everywhere it looks, so the plan check sees <= 1.
+The torque stage works on windows of the curve around its violations (torque and the objective are
+local in time, so windows that share no coefficient support are independent problems; a long
+window is swept in overlapping chunks, `torque_window_s` / `torque_chunk_s`), each with its own
+SQP: a QP in the window's coefficients only, torque rows where the ratio is near or over the limit
+(and at peaks and knots from `active_fraction`), grown by the points a rejected step pushed over.
 By default the torque stage corrects every frame's coefficient; `torque_knot_spacing_s` > 0 puts
 the correction on a coarser B-spline (a subset of the frame knots, so the corrected curve stays on
 them exactly): a smaller QP, but one that cannot cancel frame-scale spikes (it converges poorly on
@@ -58,13 +63,18 @@ class Config:
     margin: float = 2e-3  # stages impose (1 - margin) x limit and accept up to (1 - margin / 2) x limit
     check_rate_hz: float = 1000.0  # the torque (and position) grid, as the plan check samples
     torque_knot_spacing_s: float = 0.0  # knots of the torque stage's correction (0: every frame)
-    active_fraction: float = 0.7  # torque rows enter the QP from this fraction of the limit
+    active_fraction: float = 0.7  # torque rows enter the QP from this fraction of the limit (peaks, knots)
+    near_fraction: float = 0.99  # ... and every grid point from this fraction
     slack_weight: float = 10.0  # initial price of torque-limit excess (per unit of ratio), x10 as needed
     damping: float = 1e-2  # initial Levenberg-Marquardt damping of the torque SQP (x the Hessian)
-    max_iterations: int = 60  # torque SQP iterations (accepted steps and rejections)
+    max_iterations: int = 60  # torque SQP iterations per window (accepted steps and rejections)
+    torque_window_s: float = 0.25  # torque stage: padding of each window around violations (0: one window)
+    max_window_rounds: int = 4  # torque stage: rounds of windows, each with twice the padding
+    raise_price_damped: bool = True  # raise rho at a negligible step even while damped (else only at low damping)
+    torque_chunk_s: float = 0.5  # torque stage: longer windows are swept in chunks of this (0: never)
     max_refinements: int = 20  # velocity stage: rounds of adding constraint times
     step_tol: float = 1e-5  # rad: the torque SQP has converged when no coefficient moves more,
-    objective_tol: float = 1e-4  # or a step would lower the merit by less than this fraction
+    objective_tol: float = 1e-3  # or a step would lower the merit by less than this fraction
     tolerance: float = 1e-6  # a stage meets its limit when its ratio <= 1 + tolerance
     ik_max_iterations: int = 10  # stage 1: Gauss-Newton steps per frame (bench.ik)
     ik_tol: float = 1e-6
@@ -339,11 +349,16 @@ def linearise(
     times: np.ndarray,
     joints: np.ndarray,
     tau_max: np.ndarray,
+    window: tuple[int, int] | None = None,
 ) -> Linear:
     """tau/tau+ of the curve `coefs` at rows (times[r], joints[r]), and its derivative wrt a
-    correction on `space`: dtau/dq B + dtau/dqd B' + M B'' (pinocchio's RNEA derivatives)."""
+    correction on `space`: dtau/dq B + dtau/dqd B' + M B'' (pinocchio's RNEA derivatives).
+    With `window` = (a, b) the correction is on coefficients a..b-1 only (columns joint-major
+    over those: x[k * (b - a) + i - a])."""
     J = coefs.shape[1]
-    n, k = space.n_coef, space.degree
+    k = space.degree
+    a, b = (0, space.n_coef) if window is None else window
+    n = b - a
     if len(times) == 0:
         return Linear(np.zeros(0), sp.csr_matrix((0, n * J)))
     uniq, inv = np.unique(times, return_inverse=True)
@@ -366,25 +381,58 @@ def linearise(
         + dv[m, j][:, :, None] * b1[m][:, None, :]
         + da[m, j][:, :, None] * b2[m][:, None, :]
     ) * scale[:, None, None]
-    cols = np.arange(J)[None, :, None] * n + first[m][:, None, None] + np.arange(k + 1)[None, None, :]
+    local = first[m][:, None, None] + np.arange(k + 1)[None, None, :] - a
+    cols = np.arange(J)[None, :, None] * n + local
     rows = np.repeat(np.arange(len(times)), J * (k + 1))
-    keep = vals.ravel() != 0.0  # joints on other branches do not move tau_j
+    inside = np.broadcast_to((local >= 0) & (local < n), vals.shape).ravel()
+    keep = (vals.ravel() != 0.0) & inside  # joints on other branches do not move tau_j
     G = sp.csr_matrix((vals.ravel()[keep], (rows[keep], cols.ravel()[keep])), shape=(len(times), n * J))
     return Linear(tau[m, j] * scale, G)
 
 
 class _TorqueQP(NamedTuple):
-    """One torque-stage QP in [x, s]: rows modelled as const + G x, elastic within +-bound."""
+    """One torque-stage QP in [x, s, y]: the rows modelled as y = const + G x (G enters once, as
+    equalities: half the nonzeros of imposing G x twice), elastic within +-bound (slacks s >= 0)."""
 
     P: sp.spmatrix
     c: np.ndarray
-    A_eq: sp.spmatrix | None
-    b_eq: np.ndarray | None
-    A_in: sp.spmatrix  # [G -I; G I; 0 I; position rows]
+    A_eq: sp.spmatrix  # [G 0 -I; ends]
+    b_eq: np.ndarray
+    A_in: sp.spmatrix  # [0 -I I; 0 I I; 0 I 0; position rows]
     R: int
     bound: float
     fixed_lo: list[np.ndarray]
     fixed_hi: list[np.ndarray]
+
+    @classmethod
+    def build(cls, H, g, G, ends, ends_rhs, pos_rows, fixed_lo, fixed_hi, rho, bound) -> _TorqueQP:
+        R, nx = G.shape
+        Z = sp.csr_matrix
+        I_R = sp.identity(R, format="csr")
+        P = sp.block_diag([H, Z((2 * R, 2 * R))], format="csc")
+        c = np.concatenate([g, np.full(R, rho), np.zeros(R)])
+        eq, rhs = [sp.hstack([G, Z((R, R)), -I_R])], [np.zeros(R)]
+        if ends is not None:
+            eq.append(sp.hstack([ends, Z((ends.shape[0], 2 * R))]))
+            rhs.append(ends_rhs)
+        A_in = [
+            sp.hstack([Z((R, nx)), -I_R, I_R]),
+            sp.hstack([Z((R, nx)), I_R, I_R]),
+            sp.hstack([Z((R, nx)), I_R, Z((R, R))]),
+        ]
+        if pos_rows is not None:
+            A_in.append(sp.hstack([pos_rows, Z((pos_rows.shape[0], 2 * R))]))
+        return cls(
+            P,
+            c,
+            sp.vstack(eq, format="csr"),
+            np.concatenate(rhs),
+            sp.vstack(A_in, format="csr"),
+            R,
+            bound,
+            fixed_lo,
+            fixed_hi,
+        )
 
     def solve(self, const: np.ndarray):
         R, inf = self.R, np.inf
@@ -411,91 +459,163 @@ def gravity_certificate(problem: Problem) -> None:
             )
 
 
-def limit_torque(
-    problem: Problem, basis: SplineBasis, prev: np.ndarray, config: Config
-) -> tuple[np.ndarray, StageReport]:
-    """Closest curve to `prev` with |tau| <= (1 - margin) tau+ on the check grid: a sequential QP.
+class _Context(NamedTuple):
+    """What every torque window shares."""
 
-    Each iteration linearises tau/tau+ at the rows (time, joint) that can bind: every breakpoint
-    and every grid-local peak whose ratio is at least `active_fraction`, plus every peak that was
-    ever over the bound, and every grid point over it. Excess is elastic (slacks priced at rho,
-    from `slack_weight`), so each QP is feasible; a step is accepted when it lowers the l1 merit
-    (objective + rho x excess over the grid) by a tenth of what the QP predicted, else the damping
-    grows tenfold. At a stationary point with excess left, rho grows tenfold (up to 1e6).
-    """
-    start = time.perf_counter()
+    problem: Problem
+    basis: SplineBasis
+    space: SplineBasis  # the correction's basis (basis itself, or a coarser one)
+    tgt: Target
+    grid: np.ndarray  # the check grid (1 kHz + every breakpoint)
+    at_bp: np.ndarray  # [len(grid)] grid point is a breakpoint
+    pos_times: np.ndarray  # where keep_position_limits imposes q- <= q <= q+
+    bound: float  # what the QP imposes at its rows
+    feasible: float  # what the curve may reach anywhere when done
+    config: Config
+
+
+class WindowResult(NamedTuple):
+    converged: bool
+    iterations: int
+    rows: int  # most torque rows in one QP
+    qp_time_s: float
+    peak: float  # max tau/tau+ over the window's grid at the end
+    message: str
+
+
+def torque_windows(space: SplineBasis, times: np.ndarray, pad: int) -> list[tuple[int, int]]:
+    """Coefficient ranges [a, b) of `space` around the `times` that exceed the limit: each time's
+    own k + 1 coefficients plus `pad` either side, merged while fewer than k + 1 coefficients
+    separate two ranges, so that no frame residual and no torque sample depends on two windows
+    (the stage's problem restricted to the windows splits into independent problems)."""
+    n, k = space.n_coef, space.degree
+    if len(times) == 0:
+        return []
+    first = np.clip(np.searchsorted(space.knots, times, side="right") - 1 - k, 0, n - k - 1)
+    lo, hi = np.maximum(first - pad, 0), np.minimum(first + k + 1 + pad, n)
+    out: list[list[int]] = []
+    for a, b in sorted(zip(lo.tolist(), hi.tolist(), strict=True)):
+        if out and a <= out[-1][1] + k:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def chunks(space: SplineBasis, a: int, b: int, size: int, overlap: int) -> list[tuple[int, int, float | None]]:
+    """A window [a, b) as a sweep of chunks of about `size` coefficients, solved in order: chunk i
+    frees [s_i - overlap, s_{i+1}) (re-optimising the previous chunk's tail) and answers for the
+    grid before knot s_{i+1}; the last answers for everything its coefficients move. With
+    overlap >= k + 1 every grid point is the full responsibility of one chunk, and one that a
+    later chunk moves again was feasible before and stays within its rows (block Gauss-Seidel)."""
+    if size <= 0 or b - a <= size + overlap:
+        return [(a, b, None)]
+    starts = list(range(a, b, size))
+    if b - starts[-1] < size // 2 and len(starts) > 1:
+        starts.pop()  # no tiny last chunk
+    out: list[tuple[int, int, float | None]] = []
+    for i, s0 in enumerate(starts):
+        lo = max(a, s0 - overlap) if i else a
+        if i + 1 < len(starts):
+            out.append((lo, starts[i + 1], float(space.knots[starts[i + 1]])))
+        else:
+            out.append((lo, b, None))
+    return out
+
+
+def _torque_window(
+    ctx: _Context, coefs: np.ndarray, a: int, b: int, grid_end: float | None = None
+) -> tuple[np.ndarray, WindowResult]:
+    """The torque SQP with only the correction coefficients [a, b) of every joint free: the frames,
+    grid points, end conditions and position rows that those coefficients move, nothing else
+    (grid points from `grid_end` on excepted: a later chunk, free to move them all, takes those)."""
+    problem, basis, space, tgt, config = ctx.problem, ctx.basis, ctx.space, ctx.tgt, ctx.config
     model, lim = problem.model, problem.limits
+    J, k = coefs.shape[1], space.degree
+    nw = b - a
+    nx = nw * J
+    t_lo, t_hi = float(space.knots[a]), float(space.knots[b + k])  # where these coefficients act
+    g_in = (ctx.grid >= t_lo) & (ctx.grid <= t_hi)
+    if grid_end is not None:
+        g_in &= ctx.grid < grid_end
+    grid, at_bp = ctx.grid[g_in], ctx.at_bp[g_in]
+    f_in = (tgt.times >= t_lo) & (tgt.times <= t_hi)
+    local = Target(tgt.times[f_in], tgt.q[f_in], tgt.qdd[f_in], tgt.weight, tgt.B0[f_in], tgt.B2[f_in])
+    S0 = space.design(local.times, 0)[:, a:b]
+    S2 = space.design(local.times, 2)[:, a:b]
+    H = sp.csc_matrix(2.0 * (S0.T @ S0 + local.weight * (S2.T @ S2)))
+    ends = []  # (space row restricted to the window, basis row, target value per joint)
     if config.rest_ends:
-        gravity_certificate(problem)
-    J = prev.shape[1]
-    step_frames = max(1, int(round(config.torque_knot_spacing_s * problem.fps)))
-    space = basis.coarser(step_frames) if step_frames > 1 else basis
-    n = space.n_coef
-    nx = n * J
-    bound = 1.0 - config.margin  # what the QP imposes at its rows
-    feasible = 1.0 - 0.5 * config.margin  # what the curve may reach anywhere on the grid when done
-    tgt = target(basis, prev, problem.times, config.smooth_weight)
-    grid = check_times(basis, config.check_rate_hz)
-    at_bp = np.zeros(len(grid), dtype=bool)
-    at_bp[np.searchsorted(grid, basis.breakpoints)] = True
-    pos_times = np.unique(np.concatenate([problem.times, basis.breakpoints]))
-    pos_B = space.design(pos_times, 0)
-    kron_pos = sp.kron(sp.identity(J), pos_B) if config.keep_position_limits else None
-    rho, lam = config.slack_weight, config.damping
-    coefs = np.array(prev, dtype=float)
-    ever = np.zeros((len(grid), J), dtype=bool)  # peaks once over the bound stay rows
+        zeros = np.zeros(J)
+        for t, q_end in ((basis.t_start, problem.q_start), (basis.t_end, problem.q_end)):
+            for nu, value in enumerate((q_end, zeros, zeros)):
+                row = space.design([t], nu)[:, a:b]
+                if row.nnz:
+                    ends.append((row, basis.design([t], nu), np.asarray(value, dtype=float)))
+    pos_w = ctx.pos_times[(ctx.pos_times >= t_lo) & (ctx.pos_times <= t_hi)]
+    kron_pos = None
+    if config.keep_position_limits and len(pos_w):
+        kron_pos = sp.kron(sp.identity(J), space.design(pos_w, 0)[:, a:b])
+        pos_B = basis.design(pos_w, 0)
 
     def assess(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """tau/tau+ on the grid (signed), the local peaks of its size, the summed excess, the max."""
+        """tau/tau+ on the window's grid (signed), the local peaks of its size, the excess, the max."""
         spline = basis.spline(c)
         signed = torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max
         ratio = np.abs(signed)
         padded = np.pad(ratio, ((1, 1), (0, 0)), constant_values=-1.0)
         peaks = (ratio >= padded[:-2]) & (ratio >= padded[2:])
-        return signed, peaks, _excess(ratio, bound), float(ratio.max())
-
-    signed, peaks, excess, peak = assess(coefs)
+        return signed, peaks, _excess(ratio, ctx.bound), float(ratio.max())
 
     def to_basis(x: np.ndarray) -> np.ndarray:
-        step = x.reshape(J, n).T
+        step = np.zeros((space.n_coef, J))
+        step[a:b] = x.reshape(J, nw).T
         return step if space is basis else basis.refit(space, step)
 
-    merit = objective(basis, coefs, tgt) + rho * excess
+    rho, lam = config.slack_weight, config.damping
+    signed, peaks, excess, peak = assess(coefs)
+    merit = objective(basis, coefs, local) + rho * excess
+    ever = np.zeros((len(grid), J), dtype=bool)  # peaks once over the bound stay rows
+    eye = sp.identity(nw, format="csc")
     iterations, converged, message, max_rows, qp_time = 0, False, "", 0, 0.0
-    eye = sp.identity(n, format="csc")
     while iterations < config.max_iterations:
         iterations += 1
         ratio = np.abs(signed)
-        ever |= peaks & (ratio > bound)
-        rows = ever | (ratio > bound) | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
+        ever |= peaks & (ratio > ctx.bound)
+        rows = ever | (ratio >= config.near_fraction) | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
         g_idx, j_idx = np.nonzero(rows)
-        lin = linearise(model, basis, coefs, space, grid[g_idx], j_idx, lim.tau_max)
+        lin = linearise(model, basis, coefs, space, grid[g_idx], j_idx, lim.tau_max, window=(a, b))
         R = len(g_idx)
         max_rows = max(max_rows, R)
         # unknowns: [x (correction, joint-major), s (R slacks >= 0)]
-        H, g = _quadratic(space, basis, coefs, tgt)
+        r0 = local.B0 @ coefs - local.q
+        r2 = local.B2 @ coefs - local.qdd
+        g = 2.0 * (S0.T @ r0 + local.weight * (S2.T @ r2))
         # Levenberg-Marquardt in the objective's own metric (its acceleration term dominates, as
         # torque's sensitivity does), plus a whisker of identity for definiteness
         damped = (1.0 + lam) * H + 2e-6 * lam * eye
-        P = sp.block_diag([sp.kron(sp.identity(J), damped), sp.csc_matrix((R, R))], format="csc")
-        c = np.concatenate([g.T.ravel(), np.full(R, rho)])
-        Gs = sp.hstack([lin.G, sp.csr_matrix((R, R))])
-        I_s = sp.hstack([sp.csr_matrix((R, nx)), sp.identity(R)])
-        A_in = [Gs - I_s, Gs + I_s, I_s]
         fixed_lo, fixed_hi = [], []
         if kron_pos is not None:
-            qpos = (basis.design(pos_times) @ coefs).T.ravel()
-            A_in.append(sp.hstack([kron_pos, sp.csr_matrix((kron_pos.shape[0], R))]))
-            fixed_lo.append(np.repeat(lim.q_min, len(pos_times)) - qpos)
-            fixed_hi.append(np.repeat(lim.q_max, len(pos_times)) - qpos)
-        A_in = sp.vstack(A_in)
-        A_eq = b_eq = None
-        if config.rest_ends:
-            E, e = _ends(space, basis, coefs, problem)
-            A_eq = sp.hstack([sp.kron(sp.identity(J), E), sp.csr_matrix((J * E.shape[0], R))])
-            b_eq = e.T.ravel()
-
-        qp = _TorqueQP(P, c, A_eq, b_eq, A_in, R, bound, fixed_lo, fixed_hi)
+            qpos = (pos_B @ coefs).T.ravel()
+            fixed_lo.append(np.repeat(lim.q_min, len(pos_w)) - qpos)
+            fixed_hi.append(np.repeat(lim.q_max, len(pos_w)) - qpos)
+        E_all = e_all = None
+        if ends:
+            E = sp.vstack([row for row, _, _ in ends], format="csr")
+            E_all = sp.kron(sp.identity(J), E)
+            e_all = np.stack([value - (full @ coefs)[0] for _, full, value in ends]).T.ravel()
+        qp = _TorqueQP.build(
+            sp.kron(sp.identity(J), damped),
+            np.asarray(g).T.ravel(),
+            lin.G,
+            E_all,
+            e_all,
+            kron_pos,
+            fixed_lo,
+            fixed_hi,
+            rho,
+            ctx.bound,
+        )
         sol = qp.solve(lin.ratio)
         qp_time += sol.solve_time_s
         if sol.status not in ("solved", "almost_solved"):
@@ -508,20 +628,21 @@ def limit_torque(
         x = sol.x[:nx]
         trial = coefs + to_basis(x)
         # every grid point over the bound is a row, so the model's excess is the merit's
-        predicted = merit - (objective(basis, trial, tgt) + rho * _excess(lin.ratio + lin.G @ x, bound))
+        predicted = merit - (objective(basis, trial, local) + rho * _excess(lin.ratio + lin.G @ x, ctx.bound))
         negligible = predicted <= config.objective_tol * merit or float(np.max(np.abs(x))) < config.step_tol
-        if negligible and peak <= feasible:  # within the limit, and no step would gain much: done
+        if negligible and peak <= ctx.feasible:  # within the limit, and no step would gain much: done
             converged = True
             break
-        if negligible and lam <= 0.1:  # stationary with excess left
+        if negligible and (lam <= 0.1 or config.raise_price_damped):  # stationary with excess left
             if rho >= 1e6:
                 message = f"the excess stays at a stationary point (peak ratio {peak:.3f})"
                 break
             rho *= 10.0  # too cheap an excess: price it higher and go on
-            merit = objective(basis, coefs, tgt) + rho * excess
+            lam = max(config.damping, lam / 100.0)
+            merit = objective(basis, coefs, local) + rho * excess
             continue
         t_signed, t_peaks, t_excess, t_peak = assess(trial)
-        trial_merit = objective(basis, trial, tgt) + rho * t_excess
+        trial_merit = objective(basis, trial, local) + rho * t_excess
         accept = trial_merit <= merit - 0.1 * predicted
         how = "step"
         if not accept:
@@ -530,37 +651,129 @@ def limit_torque(
             soc = qp.solve(t_signed[g_idx, j_idx] - lin.G @ x)
             qp_time += soc.solve_time_s
             if soc.status in ("solved", "almost_solved"):
-                x2 = soc.x[:nx]
-                trial2 = coefs + to_basis(x2)
+                trial2 = coefs + to_basis(soc.x[:nx])
                 s_signed, s_peaks, s_excess, s_peak = assess(trial2)
-                merit2 = objective(basis, trial2, tgt) + rho * s_excess
+                merit2 = objective(basis, trial2, local) + rho * s_excess
                 if merit2 <= merit - 0.1 * predicted:
                     accept, how = True, "second-order correction"
-                    trial, trial_merit, t_signed, t_peaks, t_excess, t_peak = (
-                        trial2,
-                        merit2,
-                        s_signed,
-                        s_peaks,
-                        s_excess,
-                        s_peak,
-                    )
+                    trial, trial_merit = trial2, merit2
+                    t_signed, t_peaks, t_excess, t_peak = s_signed, s_peaks, s_excess, s_peak
         if _DEBUG:
+            model_err = float(np.max(np.abs(t_signed[g_idx, j_idx] - lin.ratio - lin.G @ x), initial=0.0))
+            off_rows = np.abs(t_signed).copy()
+            off_rows[g_idx, j_idx] = 0.0
             print(
-                f"  torque it {iterations}: rows {R}, damping {lam:.0e}, rho {rho:.0e}, merit {merit:.6g} -> "
-                f"{trial_merit:.6g} (predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| {np.max(np.abs(x)):.1e}, "
-                f"QP {sol.iterations} it {sol.solve_time_s:.2f} s, {how + ' accepted' if accept else 'rejected'}",
+                f"  model error {model_err:.2e}, max off rows {off_rows.max():.4f}, "
+                f"model peak {np.max(np.abs(lin.ratio + lin.G @ x), initial=0.0):.4f}",
+                file=sys.stderr,
+            )
+            print(
+                f"  torque [{a}, {b}) it {iterations}: rows {R}, damping {lam:.0e}, rho {rho:.0e}, merit "
+                f"{merit:.6g} -> {trial_merit:.6g} (predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| "
+                f"{np.max(np.abs(x)):.1e}, QP {sol.iterations} it {sol.solve_time_s:.2f} s, "
+                f"{how + ' accepted' if accept else 'rejected'}",
                 file=sys.stderr,
             )
         if accept:
             coefs, merit, signed, peaks, excess, peak = trial, trial_merit, t_signed, t_peaks, t_excess, t_peak
             lam = max(lam / 10.0, 1e-2)
         else:
+            # the points the rejected step pushed over the bound are rows from now on: a peak that
+            # moved to a neighbouring grid point cannot be missed twice
+            ever |= np.abs(t_signed) > ctx.bound
             lam *= 10.0
             if lam > 1e6:
                 message = f"no step lowers the merit function any more (peak ratio {peak:.3f})"
                 break
     if not converged and not message:
         message = f"torque SQP stopped after {iterations} iterations (peak ratio {peak:.3f})"
+    return coefs, WindowResult(converged, iterations, max_rows, qp_time, peak, message)
+
+
+def limit_torque(
+    problem: Problem, basis: SplineBasis, prev: np.ndarray, config: Config
+) -> tuple[np.ndarray, StageReport]:
+    """Closest curve to `prev` with |tau| <= (1 - margin) tau+ on the check grid: a sequential QP.
+
+    Torque is local in time (tau(t) depends on the k + 1 coefficients around t; the objective's
+    frame residuals too), so the stage works on windows: the coefficient ranges around the grid
+    points over the bound, padded by `torque_window_s` either side (0: the whole curve is one
+    window) and merged where they would share a frame or a torque sample. The windows are
+    independent problems, each solved by its own SQP; what is left over the limit afterwards (a
+    window too narrow to fix its peak) gets a second round with twice the padding, and so on.
+
+    Each SQP iteration linearises tau/tau+ at the rows (time, joint) that can bind: every
+    breakpoint and every grid-local peak whose ratio is at least `active_fraction`, plus every peak
+    that was ever over the bound, and every grid point over it. Excess is elastic (slacks priced
+    at rho, from `slack_weight`), so each QP is feasible; a step is accepted when it lowers the l1
+    merit (objective + rho x excess over the window's grid) by a tenth of what the QP predicted
+    (or after a second-order correction), else the damping grows tenfold. At a stationary point
+    with excess left, rho grows tenfold (up to 1e6).
+    """
+    start = time.perf_counter()
+    model, lim = problem.model, problem.limits
+    if config.rest_ends:
+        gravity_certificate(problem)
+    step_frames = max(1, int(round(config.torque_knot_spacing_s * problem.fps)))
+    space = basis.coarser(step_frames) if step_frames > 1 else basis
+    grid = check_times(basis, config.check_rate_hz)
+    at_bp = np.zeros(len(grid), dtype=bool)
+    at_bp[np.searchsorted(grid, basis.breakpoints)] = True
+    ctx = _Context(
+        problem=problem,
+        basis=basis,
+        space=space,
+        tgt=target(basis, prev, problem.times, config.smooth_weight),
+        grid=grid,
+        at_bp=at_bp,
+        pos_times=np.unique(np.concatenate([problem.times, basis.breakpoints])),
+        bound=1.0 - config.margin,
+        feasible=1.0 - 0.5 * config.margin,
+        config=config,
+    )
+    coefs = np.array(prev, dtype=float)
+    spline = basis.spline(coefs)
+    ratio = np.abs(torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max)
+    peak = float(ratio.max())
+    span = basis.t_end - basis.t_start
+    chunk = int(np.ceil(config.torque_chunk_s * problem.fps / step_frames)) if config.torque_chunk_s > 0 else 0
+    pad_s = config.torque_window_s if config.torque_window_s > 0 else 2.0 * span + 1.0
+    results: list[WindowResult] = []  # the last round's
+    every: list[WindowResult] = []
+    rounds, converged = 0, True
+    # round 0 imposes the margin wherever the curve exceeds it; later rounds only where the
+    # accepted level is still exceeded
+    over = ratio.max(axis=1) > ctx.bound
+    while np.any(over) and rounds < config.max_window_rounds:
+        rounds += 1
+        pad = int(np.ceil(pad_s * (2 ** (rounds - 1)) * problem.fps / step_frames))
+        overlap = max(pad, space.degree + 1)
+        windows = torque_windows(space, grid[over], pad)
+        results = []
+        for a, b in windows:
+            for lo, hi, grid_end in chunks(space, a, b, chunk, overlap):
+                coefs, res = _torque_window(ctx, coefs, lo, hi, grid_end)
+                results.append(res)
+        every.extend(results)
+        spline = basis.spline(coefs)
+        ratio = np.abs(torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max)
+        peak = float(ratio.max())
+        converged = all(r.converged for r in results)
+        if peak <= ctx.feasible:
+            break
+        over = ratio.max(axis=1) > ctx.feasible
+    converged = converged and peak <= ctx.feasible
+    iterations = sum(r.iterations for r in every)
+    failed = [r.message for r in results if not r.converged]
+    if converged:
+        message = (
+            f"SQP converged: {len(every)} window(s)/chunk(s) over {rounds} round(s), {iterations} "
+            f"iterations in all, at most {max((r.iterations for r in every), default=0)} and "
+            f"{max((r.rows for r in every), default=0)} torque rows in one, correction knots every "
+            f"{step_frames} frame(s), {sum(r.qp_time_s for r in every):.1f} s in QPs"
+        )
+    else:
+        message = failed[0] if failed else f"peak ratio {peak:.3f} left after {rounds} window round(s)"
     rep = report(
         "torque",
         problem,
@@ -570,9 +783,7 @@ def limit_torque(
         converged=converged,
         iterations=iterations,
         time_s=time.perf_counter() - start,
-        message=message
-        or f"SQP converged in {iterations} iterations ({max_rows} torque rows at most, "
-        f"correction knots every {step_frames} frame(s), {qp_time:.1f} s in QPs)",
+        message=message,
     )
     return coefs, rep
 
