@@ -629,7 +629,9 @@ def _torque_window(
         trial = coefs + to_basis(x)
         # every grid point over the bound is a row, so the model's excess is the merit's
         predicted = merit - (objective(basis, trial, local) + rho * _excess(lin.ratio + lin.G @ x, ctx.bound))
-        negligible = predicted <= config.objective_tol * merit or float(np.max(np.abs(x))) < config.step_tol
+        # a tiny step that removes excess is not negligible (torque can be that sensitive)
+        tiny = float(np.max(np.abs(x))) < config.step_tol and peak <= ctx.feasible
+        negligible = predicted <= config.objective_tol * merit or tiny
         if negligible and peak <= ctx.feasible:  # within the limit, and no step would gain much: done
             converged = True
             break
