@@ -255,3 +255,65 @@ def test_real_clip_on_both_robots(clips_dir):
         if robot == "talos":  # the wave is too fast for Talos' arm: stage 1 breaks the velocity limit
             assert stages[0]["max_velocity_ratio"] > 1.2
             assert stages[1]["max_velocity_ratio"] <= 1.0
+
+
+def test_torque_windows_merge_only_ranges_that_share_support():
+    from bench.trajqp import SplineBasis
+    from methods.sequential import torque_windows
+
+    space = SplineBasis.clamped(np.arange(101) / 100.0)  # 103 coefficients, cubic
+    k = space.degree
+    # t = 0.205 lies in [0.20, 0.21): its coefficients are 20..23
+    assert torque_windows(space, np.array([0.205]), pad=2) == [(18, 26)]
+    far = torque_windows(space, np.array([0.205, 0.705]), pad=2)
+    assert far == [(18, 26), (68, 76)]
+    # gap of k coefficients between the ranges: a frame residual would see both, so merged
+    near = torque_windows(space, np.array([0.205, 0.205 + (8 + k) / 100.0]), pad=2)
+    assert near == [(18, 26 + 8 + k)]
+    assert torque_windows(space, np.zeros(0), pad=2) == []
+
+
+def test_chunks_cover_the_window_with_overlap():
+    from bench.trajqp import SplineBasis
+    from methods.sequential import chunks
+
+    space = SplineBasis.clamped(np.arange(201) / 100.0)
+    out = chunks(space, 10, 190, size=50, overlap=6)
+    assert out[0][0] == 10 and out[-1][1] == 190 and out[-1][2] is None
+    for (_, hi, end), (lo2, _, _) in zip(out[:-1], out[1:], strict=True):
+        assert lo2 == hi - 6  # the next chunk re-frees the last `overlap` coefficients
+        assert end == pytest.approx(space.knots[hi])  # and answers for the grid from knot hi on
+    assert chunks(space, 10, 60, size=50, overlap=6) == [(10, 60, None)]
+
+
+def test_linearise_on_a_window_is_the_full_jacobians_columns():
+    from methods.sequential import linearise
+
+    problem = arm_problem()
+    basis, c1, _ = kinematic_stage(problem, Config())
+    times = np.linspace(0.3, 0.6, 40)
+    joints = np.arange(len(times)) % 2
+    full = linearise(problem.model, basis, c1, basis, times, joints, problem.limits.tau_max)
+    a, b = 15, 45
+    win = linearise(problem.model, basis, c1, basis, times, joints, problem.limits.tau_max, window=(a, b))
+    n = basis.n_coef
+    cols = np.concatenate([np.arange(a, b) + j * n for j in range(2)])
+    assert np.allclose(win.ratio, full.ratio)
+    assert np.allclose(win.G.toarray(), full.G.toarray()[:, cols])
+
+
+def test_windowed_torque_stage_matches_the_whole_curve_solve(arm):
+    """The default windows (here chunks of 0.5 s: three on the 1.5 s clip) against one window over
+    the whole curve: both meet the limit, and the swept chunks end as close to stage 2 (within 1 %;
+    much shorter chunks than the default cost more: 0.3 s ones are 15 % further on this clip)."""
+    problem, config, basis, (_, c2, _), _ = arm
+    tgt = target(basis, c2, problem.times, config.smooth_weight)
+    out = {}
+    for name, cfg in {"whole": Config(torque_window_s=0.0, torque_chunk_s=0.0), "chunks": Config()}.items():
+        c3, rep = limit_torque(problem, basis, c2, cfg)
+        assert rep.converged and rep.constraint_met, (name, rep.message)
+        assert plan(problem, basis, c3).max_torque_ratio <= 1.0
+        assert_rest_ends(problem, basis, c3)
+        out[name] = (objective(basis, c3, tgt), rep.message)
+    assert "converged: 1 window" in out["whole"][1] and "converged: 3 window" in out["chunks"][1]
+    assert out["chunks"][0] <= 1.01 * out["whole"][0]
