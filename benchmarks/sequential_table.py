@@ -4,7 +4,8 @@
 
 For each clip and robot: the velocity and torque ratios (max |value| / limit) after each stage
 (kinematic, then the configured order), the final 1 kHz plan check (bench.plancheck, independent
-of the solver), status, time, and which earlier limit a later stage broke again. Prints one
+of the solver), status, time (the whole run: reference, stages, plan check; and the torque stage's
+own), and which earlier limit a later stage broke again. Prints one
 markdown table and the list of re-violations.
 """
 
@@ -38,7 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--only", default="", help="comma-separated substrings of clip names to keep")
     ap.add_argument("--json", type=Path, help="also write the rows here")
+    ap.add_argument("--from-json", type=Path, help="print the table of rows written by --json, run nothing")
     args = ap.parse_args(argv)
+    if args.from_json:
+        print(table(json.loads(args.from_json.read_text())))
+        return 0
     clips = [c for c in find_clips(clip_dirs(args.clips)) if c.suffix == ".bvh"]
     if args.only:
         keep = args.only.split(",")
@@ -77,7 +82,7 @@ def table(rows: list[dict]) -> str:
     head = ["robot", "clip", "status"]
     for name in order:
         head += [f"{name[:4]} vel", f"{name[:4]} tau"]
-    head += ["plan vel", "plan tau", "plan pos rad", "joint rmse", "s", "re-violated"]
+    head += ["plan vel", "plan tau", "plan pos rad", "joint rmse", "s", "torque s", "re-violated"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         stages = {st["stage"]: st for st in row["stages"]}
@@ -92,6 +97,7 @@ def table(rows: list[dict]) -> str:
         else:
             cells += ["-"] * 3
         cells += [f"{fid['joint_rmse_rad']:.3f}" if fid else "-", f"{row['time_s']:.0f}"]
+        cells.append(f"{stages['torque']['time_s']:.1f}" if "torque" in stages else "-")
         cells.append("; ".join(row["re_violated"]) or "none")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
