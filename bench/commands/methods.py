@@ -13,9 +13,7 @@ def methods_list(as_json: bool) -> None:
     for name in methods.names():
         method = methods.get(name)
         settings = {f.name: _default(f) for f in dataclasses.fields(method.Config)}
-        rows.append(
-            {"name": name, "description": method.description, "tags": list(method.tags), "settings": settings}
-        )
+        rows.append({"name": name, "description": method.description, "tags": list(method.tags), "settings": settings})
     emit({"methods": rows}, as_json, _text)
 
 
