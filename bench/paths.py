@@ -6,8 +6,13 @@ import os
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-ROBOTS_DIR = Path(os.environ.get("MIMICBENCH_ROBOTS", REPO_ROOT / "robots"))
 CATALOG_PATH = REPO_ROOT / "clips" / "catalog.toml"
+
+
+def robots_dir() -> Path:
+    """The robot folder: $MIMICBENCH_ROBOTS (read at each call), else the repository's robots/."""
+    env = os.environ.get("MIMICBENCH_ROBOTS")
+    return Path(env) if env else REPO_ROOT / "robots"
 
 
 def cache_dir() -> Path:

@@ -131,22 +131,18 @@ def code_version() -> str:
 
 def robot_fingerprint(name: str) -> str:
     """sha256 of the robot's TOML and the URDF (and SRDF) it names."""
-    from bench.paths import ROBOTS_DIR
+    from bench.paths import robots_dir
+    from bench.robots.spec import load_spec
 
-    toml = ROBOTS_DIR / f"{name}.toml"
+    toml = robots_dir() / f"{name}.toml"
     if not toml.is_file():
-        known = sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+        known = sorted(p.stem for p in robots_dir().glob("*.toml"))
         raise BadInput(f"unknown robot {name!r} (known: {', '.join(known)})")
     digest = hashlib.sha256(toml.read_bytes())
-    try:
-        from bench.robots.spec import load_spec
-
-        spec = load_spec(toml)
-        for path in (spec.model.urdf, spec.model.srdf):
-            if path is not None:
-                digest.update(file_sha256(path).encode())
-    except ImportError:  # robots package not there yet: the TOML alone
-        pass
+    spec = load_spec(toml)
+    for path in (spec.model.urdf, spec.model.srdf):
+        if path is not None:
+            digest.update(file_sha256(path).encode())
     return digest.hexdigest()
 
 

@@ -18,10 +18,11 @@ FAST = "cmu_05_06_dance_pirouettes_jete_fast.bvh"
     strict=False,
     reason=(
         "the kinematic plan itself, not the replay: on cmu_05_12 it exceeds Talos' velocity limits "
-        "16.6x and its torque limits 6.3x (G1: torque 5.4x) and ends by jumping to the rest posture "
-        "in one frame; its rigid-body ZMP (pinocchio RNEA, legs at standing) leaves the soles by "
-        "2.1 m (Talos) and 86 m (G1) at that jump. With the leg feed-forward Talos stays up "
-        "(joint RMSE 0.056 rad), G1 falls at the final jump (t = 11.2 s)"
+        "16.6x and its torque limits 6.3x; on G1 the clip's last half second is fast (t = 10.7 s: "
+        "waist pitch 5.4x its torque limit, shoulder pitch 1.46x its velocity limit) and the plan "
+        "ends moving; its rigid-body ZMP (pinocchio RNEA, legs at standing) leaves the soles by "
+        "2.1 m (Talos) and 86 m (G1) there. With the leg feed-forward Talos stays up "
+        "(joint RMSE 0.056 rad), G1 falls at the end (t = 11.2 s)"
     ),
 )
 @pytest.mark.parametrize("robot", ["talos", "g1"])

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -12,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from bench.errors import BadInput
-from bench.paths import REPO_ROOT
+from bench.paths import robots_dir
 from bench.problem import Limits
 from bench.robots import model as pm
 from bench.robots.spec import RobotSpec, load_spec
@@ -269,12 +268,6 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, {len(self.joint_names)} joints, {len(self.upper_joint_names)} upper body)"
-
-
-def robots_dir() -> Path:
-    """The robot folder: $MIMICBENCH_ROBOTS (read at each call), else the repository's robots/."""
-    env = os.environ.get("MIMICBENCH_ROBOTS")
-    return Path(env) if env else REPO_ROOT / "robots"
 
 
 def robot_names() -> list[str]:
