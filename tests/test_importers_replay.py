@@ -7,23 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from contract import REPLAY_KEYS
 from test_importers import GMR_DIR, write_all
 
 from bench.importers import load_motion_file
 from bench.robots import load_robot
-
-CONTRACT_REPLAY = (
-    "fell",
-    "min_zmp_margin_m",
-    "zmp_outside_fraction",
-    "max_torque_demand_ratio",
-    "torque_saturation_fraction",
-    "joint_rmse_rad",
-    "hand_error_m",
-    "self_collision_steps",
-    "sim_time_s",
-    "wall_time_s",
-)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +26,7 @@ def test_gmr_outputs_replay_on_g1(stem: str, replay) -> None:
         pytest.skip(f"no GMR output at {path}")
     imp = load_motion_file(path, robot="g1")
     m = replay(load_robot("g1"), imp.motion).metrics
-    for key in CONTRACT_REPLAY:
+    for key in REPLAY_KEYS:
         assert key in m, key
         if key != "fell":
             assert np.isfinite(m[key]), key
@@ -55,7 +43,7 @@ def test_every_format_replays_to_the_same_metrics(tmp_path: Path, replay) -> Non
     ref = metrics["npz"]
     assert ref["joint_rmse_rad"] > 0 and ref["max_torque_demand_ratio"] > 0  # the robot moved
     for fmt, m in metrics.items():
-        for key in CONTRACT_REPLAY:
+        for key in REPLAY_KEYS:
             if key == "wall_time_s":
                 continue
             assert m[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-9), (fmt, key)

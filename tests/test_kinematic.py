@@ -6,7 +6,6 @@ To stay within the test budget the clips are subsampled here (and only here): ev
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from pathlib import Path
 
@@ -25,17 +24,7 @@ ROBOTS = ("talos", "g1")
 
 
 def subsample(human: HumanMotion, step: int) -> HumanMotion:
-    if step == 1:
-        return human
-    return dataclasses.replace(
-        human,
-        times=human.times[::step],
-        local_rotations=human.local_rotations[::step],
-        global_rotations=human.global_rotations[::step],
-        positions=human.positions[::step],
-        end_sites={k: v[::step] for k, v in human.end_sites.items()},
-        fps=human.fps / step,
-    )
+    return human.subsample(step)
 
 
 @functools.cache

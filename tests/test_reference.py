@@ -270,16 +270,7 @@ def test_a_robot_without_retarget_table_is_bad_input(toy, clip):
 def _subsampled(path, step, asf=None):
     from bench.clips import load_clip
 
-    human = load_clip(path, asf=asf)
-    return dataclasses.replace(
-        human,
-        times=human.times[::step],
-        local_rotations=human.local_rotations[::step],
-        global_rotations=human.global_rotations[::step],
-        positions=human.positions[::step],
-        end_sites={k: v[::step] for k, v in human.end_sites.items()},
-        fps=human.fps / step,
-    )
+    return load_clip(path, asf=asf).subsample(step)
 
 
 @pytest.mark.parametrize("robot", ["talos", "g1"])

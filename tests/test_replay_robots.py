@@ -8,25 +8,13 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from contract import REPLAY_KEYS
 
 from bench import metrics as mt
 from bench.cli import main
 from bench.motion import Motion, save_motion
 from bench.replay import ReplayModel, floor_wrench, replay, replay_model, robot_layout
 from bench.robots import load_robot, robot_names
-
-CONTRACT_KEYS = [
-    "fell",
-    "min_zmp_margin_m",
-    "zmp_outside_fraction",
-    "max_torque_demand_ratio",
-    "torque_saturation_fraction",
-    "joint_rmse_rad",
-    "hand_error_m",
-    "self_collision_steps",
-    "sim_time_s",
-    "wall_time_s",
-]
 
 
 def still_motion(robot, q: np.ndarray | None = None, duration: float = 1.0) -> Motion:
@@ -62,7 +50,7 @@ def test_standing_replay_and_cop_equals_rnea_zmp(name):
     robot = load_robot(name)
     res = replay(robot, still_motion(robot), settle_s=1.0, hold_s=0.5)
     m = res.metrics
-    assert list(m)[: len(CONTRACT_KEYS)] == CONTRACT_KEYS
+    assert tuple(m)[: len(REPLAY_KEYS)] == REPLAY_KEYS
     assert not m["fell"]
     assert m["min_zmp_margin_m"] > 0.02
     assert m["zmp_outside_fraction"] == 0.0
@@ -143,7 +131,7 @@ def test_replay_cli_json(tmp_path, capsys):
     path = save_motion(tmp_path / "still.npz", motion, np.zeros((5, len(robot.upper_joint_names))))
     assert main(["replay", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out)[: len(CONTRACT_KEYS)] == CONTRACT_KEYS
+    assert tuple(out)[: len(REPLAY_KEYS)] == REPLAY_KEYS
     assert out["fell"] is False and out["robot"] == "g1"
     assert main(["replay", str(tmp_path / "missing.npz")]) == 2
     assert "error" in capsys.readouterr().err

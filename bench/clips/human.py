@@ -5,6 +5,7 @@ Every reader (BVH, ASF/AMC) produces this; everything downstream reads only this
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,3 +72,17 @@ class HumanMotion:
     def rotation(self, name: str) -> np.ndarray:
         """[T, 3, 3] world rotation of a joint (canonical or file name)."""
         return self.global_rotations[:, self.index(name)]
+
+    def subsample(self, step: int) -> HumanMotion:
+        """Every `step`-th frame (fps divided by `step`); `step` = 1 returns self."""
+        if step == 1:
+            return self
+        return dataclasses.replace(
+            self,
+            times=self.times[::step],
+            local_rotations=self.local_rotations[::step],
+            global_rotations=self.global_rotations[::step],
+            positions=self.positions[::step],
+            end_sites={k: v[::step] for k, v in self.end_sites.items()},
+            fps=self.fps / step,
+        )
