@@ -352,10 +352,18 @@ def _contacts(robot: Robot, spec: mujoco.MjSpec) -> None:
             body.add_site(name=f"{sole.name}_sole_corner{k}", pos=list(c), size=[0.005, 0, 0], group=3)
 
 
-_GEOM_ATTRS = (
-    "type", "size", "meshname", "contype", "conaffinity", "condim", "friction", "margin", "gap", "priority",
-    "solmix", "solref", "solimp", "group", "rgba", "material", "fitscale",
-)  # fmt: skip
+# The geom's own fields, read from what the installed MuJoCo's spec object offers (a fixed list broke
+# when MuJoCo 4.1 removed `solmix`); its identity, place and frame are not copied: the copy gets its
+# own pose and name, and `alt` (an alternative orientation) would override the quaternion.
+_GEOM_NOT_COPIED = {"name", "pos", "quat", "alt", "frame", "classname", "plugin", "parent", "id", "signature"}
+
+
+def _geom_fields() -> tuple[str, ...]:
+    props = vars(mujoco.MjsGeom).items()
+    return tuple(k for k, v in props if isinstance(v, property) and v.fset is not None and k not in _GEOM_NOT_COPIED)
+
+
+_GEOM_ATTRS = _geom_fields()
 
 
 def _collide_on_rigid_roots(spec: mujoco.MjSpec) -> None:
