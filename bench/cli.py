@@ -29,6 +29,9 @@ app.add_typer(robots_app, name="robots")
 app.add_typer(methods_app, name="methods")
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+ProgressOpt = Annotated[
+    bool, typer.Option("--progress", help="Stage lines on stderr even with --json (they are on without it).")
+]
 ClipsOpt = Annotated[
     list[Path] | None,
     typer.Option("--clips", help="Clip directory (repeatable). Default: $MIMICBENCH_CLIPS, else demo clips."),
@@ -126,11 +129,12 @@ def retarget(
     set_: Annotated[list[str] | None, typer.Option("--set", help="Method setting KEY=VALUE (repeatable).")] = None,
     asf: Annotated[Path | None, typer.Option("--asf", help="ASF skeleton for an AMC clip.")] = None,
     json: JsonOpt = False,
+    show_progress: ProgressOpt = False,
 ) -> None:
     """Retarget one clip to one robot with one method, and check the plan."""
     from bench.commands.retarget import retarget as run
 
-    run(clip, robot, method, out, set_ or [], asf, json)
+    run(clip, robot, method, out, set_ or [], asf, json, progress=show_progress or not json)
 
 
 @app.command()
@@ -176,11 +180,12 @@ def run(
     backend: Annotated[Backend, typer.Option("--backend", help="Where runs execute.")] = Backend.local,
     ray_address: Annotated[str | None, typer.Option("--ray-address", help="Existing Ray cluster.")] = None,
     no_resume: Annotated[bool, typer.Option("--no-resume", help="Redo runs already in DIR.")] = False,
-) -> None:
-    """Run a benchmark suite: retarget, check, replay and score every clip x robot x method."""
+) -> int:
+    """Run a benchmark suite: retarget, check, replay and score every clip x robot x method.
+    Exit status 0 when every run ended ok, not_converged or infeasible; 1 when any failed."""
     from bench.commands.run import run as body
 
-    body(
+    return body(
         suite=suite,
         clips=clips or [],
         robots=robots,

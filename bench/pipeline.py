@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 import methods
+from bench import progress
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
@@ -48,6 +49,7 @@ def retarget_clip(
     asf: str | Path | None = None,
     sigma: float = DEFAULT_SIGMA,
 ) -> Retargeted:
+    progress.stage("clip")
     human = load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
     return retarget_human(human, robot_name, method_name, overrides, sigma)
 
@@ -63,7 +65,9 @@ def retarget_human(
     method = methods.get(method_name)
     config = methods.make_config(method, overrides if isinstance(overrides, dict) else list(overrides))
     robot = load_robot(robot_name)
+    progress.stage("reference")
     problem = build_problem(human, robot, sigma=sigma)
+    progress.stage("solve")
     t0 = time.perf_counter()
     try:
         result = method.retarget(problem, config)
@@ -72,7 +76,9 @@ def retarget_human(
         result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
+        progress.stage("plan_check")
         plan = check_plan(problem.model, problem.limits, result.motion)
+        progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
     return Retargeted(human, robot, problem, result, plan, fid, record)

@@ -67,6 +67,11 @@ def summary_markdown(
     if meta.get("code_version"):
         dirty = " (uncommitted changes)" if git.get("dirty") else ""
         lines.append(f"- code: {meta['code_version']}, git {git.get('commit') or 'unknown'}{dirty}")
+    lock = meta.get("lock") or {}
+    if lock.get("differences"):
+        lines.append("- versions differ from the tested lock (constraints.txt): " + ", ".join(lock["differences"]))
+    elif lock.get("matches_lock"):
+        lines.append("- versions: the tested lock (constraints.txt)")
     if meta.get("backend"):
         lines.append(
             f"- backend: {meta['backend']}, {meta.get('workers')} workers; "

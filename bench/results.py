@@ -103,7 +103,9 @@ def read_rows(out_dir: Path) -> list[dict[str, Any]]:
 
 
 def done_keys(out_dir: Path) -> set[str]:
-    return {str(r["run_key"]) for r in read_rows(out_dir) if "run_key" in r}
+    """Keys of the runs a resumed suite skips: every stored run that did not fail (a failed run,
+    e.g. one killed at its deadline, is tried again)."""
+    return {str(r["run_key"]) for r in read_rows(out_dir) if "run_key" in r and r.get("status") != "failed"}
 
 
 def select_rows(rows: list[dict[str, Any]], current: list[str] | None = None) -> list[dict[str, Any]]:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import progress
 from bench.runner import Job
 
 SERIES_HZ = 100.0
@@ -29,9 +30,30 @@ _RUNNER_REPLAY_KEYS = ("rrd", "timeseries")
 
 
 def execute(job: Job) -> dict[str, Any]:
-    if job.source == "external":
-        return _external(job)
-    return _method(job)
+    """The job's row. A stage that raises ends the run `failed`, naming the stage in
+    `failed_stage`, with every figure computed before it kept (plan check, fidelity)."""
+    from bench.runner import one_line
+
+    row: dict[str, Any] = {}
+    tracker = _Stage()
+    with progress.listening(tracker):
+        try:
+            (_external if job.source == "external" else _method)(job, row)
+        except Exception as exc:  # noqa: BLE001 - one failing stage is a failed row, not a lost one
+            row.update(status="failed", error=one_line(exc), failed_stage=tracker.name)
+    if row.get("status") == "failed":
+        row.setdefault("failed_stage", tracker.name)
+    return row
+
+
+class _Stage:
+    """Remembers the stage the job is in."""
+
+    def __init__(self):
+        self.name = "start"
+
+    def __call__(self, name: str, info: dict[str, Any]) -> None:
+        self.name = name
 
 
 @functools.lru_cache(maxsize=4)
@@ -70,26 +92,28 @@ def _install_caches() -> None:
     pipeline.build_problem = _cached_problem
 
 
-def _method(job: Job) -> dict[str, Any]:
+def _method(job: Job, row: dict[str, Any]) -> None:
     from bench import pipeline
 
     _install_caches()
     rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf)
-    row = flatten_record(rt.record)
+    row.update(flatten_record(rt.record))
     motion = rt.result.motion
-    if motion is None:
+    if motion is None or row["status"] == "failed":
         row["status"] = "failed"
         row["error"] = row.get("error") or "the method returned no motion"
-        return row
+        row["failed_stage"] = "solve"
+        return
+    progress.stage("write", **row)
     out = Path(job.out_dir)
     rel = Path("motions") / f"{job.stem}.npz"
     pipeline.write_motion(out / rel, rt)
     row["motion_path"] = rel.as_posix()
+    progress.stage("replay", **row)
     row.update(_replay(job, rt.robot, motion, rt.human))
-    return row
 
 
-def _external(job: Job) -> dict[str, Any]:
+def _external(job: Job, row: dict[str, Any]) -> None:
     """A motion file from another tool: plan check, fidelity against the clip, replay."""
     import time
 
@@ -99,22 +123,27 @@ def _external(job: Job) -> dict[str, Any]:
     from bench.robots import load_robot
 
     t0 = time.perf_counter()
+    progress.stage("clip")
     imported = load_motion_file(Path(job.motion_file), job.motion_format, job.robot, job.fps)
     robot = load_robot(job.robot)
     motion = imported.motion
     human = _human(job.clip_path, job.asf)
+    progress.stage("reference")
     problem = build_problem(human, robot)
+    progress.stage("plan_check")
     plan = check_plan(robot.upper_model, robot.limits, motion)
     clip_s = problem.duration_s
-    row: dict[str, Any] = {
-        "status": "ok",
-        "error": "",
-        "solve_time_s": math.nan,
-        "iterations": math.nan,
-        "clip_duration_s": clip_s,
-        "motion_duration_s": motion.duration_s,
-        "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
-    }
+    row.update(
+        {
+            "status": "ok",
+            "error": "",
+            "solve_time_s": math.nan,
+            "iterations": math.nan,
+            "clip_duration_s": clip_s,
+            "motion_duration_s": motion.duration_s,
+            "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
+        }
+    )
     row.update(_prefixed("plan", plan))
     # Fidelity needs q(t_n) for the clip's frames: only when the file keeps the clip's timing
     # (duration within 5%), comparing at the clip's frame times from the file's start.
@@ -130,10 +159,11 @@ def _external(job: Job) -> dict[str, Any]:
     row["import_ignored_joints"] = ",".join(imported.ignored_joints)
     row["import_held_joints"] = ",".join(getattr(imported, "held_joints", ()))
     row["import_wall_time_s"] = time.perf_counter() - t0
+    progress.stage("write", **row)
     out = Path(job.out_dir)
     row["motion_path"] = _save_motion(out, job, motion, robot.upper_model, None)
+    progress.stage("replay", **row)
     row.update(_replay(job, robot, motion, human))
-    return row
 
 
 def flatten_record(record: dict[str, Any]) -> dict[str, Any]:

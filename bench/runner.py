@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bench import progress
 from bench.errors import BadInput
 
 Execute = Callable[["Job"], dict]
@@ -342,8 +343,12 @@ def finish_row(job: Job, row: dict) -> dict:
     return {**head, **tail}
 
 
-def failed(job: Job, error: str) -> dict:
-    return finish_row(job, {"status": "failed", "error": error, "wall_time_s": float("nan")})
+def failed(job: Job, error: str, stage: str | None = None, partial: dict | None = None) -> dict:
+    """A run that ended outside its worker's control (killed at its deadline, worker died): the
+    figures it had reported (`partial`) are kept, `failed_stage` names where it was."""
+    row = dict(partial or {})
+    row.update(status="failed", error=error, wall_time_s=float("nan"), failed_stage=stage or "unknown")
+    return finish_row(job, row)
 
 
 # ----------------------------------------------------------------------------- backends
@@ -414,7 +419,13 @@ def _worker_main(conn, execute: Execute) -> None:
             return
         if job is None:
             return
-        row = safe_execute(execute, job)
+
+        def tell(name: str, info: dict, conn=conn) -> None:  # the parent keeps the last one
+            with contextlib.suppress(BrokenPipeError, OSError):
+                conn.send(("stage", name, _plain(info)))
+
+        with progress.listening(tell):
+            row = safe_execute(execute, job)
         try:
             conn.send(row)
         except (BrokenPipeError, OSError):
@@ -432,6 +443,9 @@ def _die_with_parent() -> None:
             pass
 
 
+_STILL_RUNNING = object()
+
+
 class _Worker:
     def __init__(self, ctx, execute: Execute):
         self.conn, child = ctx.Pipe()
@@ -444,9 +458,25 @@ class _Worker:
 
     def give(self, job: Job) -> None:
         self.job = job
+        self.stage, self.partial = "start", {}
         self.started = time.monotonic()
         self.last_clip = (job.clip_path, job.robot)
         self.conn.send(job)
+
+    def receive(self):
+        """Reads what the worker sent: its row when it finished, `_STILL_RUNNING` when it only
+        said which stage it began, None when it died. Stage messages are kept on the worker."""
+        try:
+            while self.conn.poll():
+                msg = self.conn.recv()
+                if not (isinstance(msg, tuple) and msg and msg[0] == "stage"):
+                    return msg
+                _, self.stage, info = msg
+                if info:
+                    self.partial = info
+        except (EOFError, OSError):
+            return None
+        return _STILL_RUNNING if self.process.is_alive() else None
 
     def kill(self) -> None:
         if self.process.is_alive():
@@ -505,23 +535,25 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
                 job = w.job
                 row = None
                 if w.conn in ready or w.process.sentinel in ready:
-                    try:
-                        if w.conn.poll():
-                            row = w.conn.recv()
-                    except (EOFError, OSError):
-                        row = None
-                    if row is None:
+                    row = w.receive()
+                    if row is _STILL_RUNNING:
+                        pass
+                    elif row is None:
                         w.process.join(1)
-                        on_row(job, failed(job, _death_reason(w.process)))
+                        on_row(job, failed(job, _death_reason(w.process), w.stage, w.partial))
                         w.kill()
                         pool.remove(w)
                         continue
-                    w.job = None
-                    on_row(job, finish_row(job, row))
-                elif now - w.started > job.timeout_s:
+                    else:
+                        w.job = None
+                        on_row(job, finish_row(job, row))
+                        continue
+                if now - w.started > job.timeout_s:
+                    w.receive()  # the stage it reached, if it said
                     w.kill()
                     pool.remove(w)
-                    on_row(job, failed(job, f"timed out after {job.timeout_s:g} s (worker killed)"))
+                    error = f"timed out after {job.timeout_s:g} s in stage {w.stage} (worker killed)"
+                    on_row(job, failed(job, error, w.stage, w.partial))
     finally:
         for w in pool:
             if w.job is None and w.process.is_alive():

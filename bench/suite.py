@@ -235,8 +235,9 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
         hits = find_all(dirs)
         if suite.subfolders or not dirs:
             return hits
-        tops = {Path(d).resolve() for d in dirs}
-        return [p for p in hits if Path(p).resolve().parent in tops or Path(p).resolve() in tops]
+        # compared as listed, not resolved: a folder of symlinks to clips elsewhere is that folder's clips
+        tops = {Path(os.path.abspath(d)) for d in dirs}
+        return [p for p in hits if Path(os.path.abspath(p)).parent in tops or Path(os.path.abspath(p)) in tops]
 
     found: list[Path] = []
     base = suite.base_dir
@@ -265,10 +266,10 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
                 where = ", ".join(str(p) for p in search_path) or "the demo clips"
                 raise BadInput(f"clip {clip_id!r} is not on the clip search path ({where})", suite.source)
             found.extend(hits)
-    unique: dict[Path, None] = {}
+    unique: dict[Path, Path] = {}  # the same file reached twice (a link and its target) is one clip
     for p in found:
-        unique.setdefault(Path(p).resolve(), None)
-    return list(unique)
+        unique.setdefault(Path(p).resolve(), Path(os.path.abspath(p)))
+    return list(unique.values())
 
 
 def clip_id(path: Path) -> str:

@@ -25,11 +25,15 @@ def asf_for(amc: Path) -> Path | None:
     """The ASF skeleton of an AMC file in the same folder: `SS_TT.amc` -> `SS.asf`, else `SS_TT.asf`."""
     stem = amc.stem
     candidates = [stem.split("_")[0], stem]
-    for c in candidates:
-        for suffix in (".asf", ".ASF"):
-            path = amc.with_name(c + suffix)
-            if path.is_file():
-                return path
+    folders = [amc.parent]
+    if amc.is_symlink():  # a clip set of links: the skeleton may sit beside the link's target
+        folders.append(amc.resolve().parent)
+    for folder in folders:
+        for c in candidates:
+            for suffix in (".asf", ".ASF"):
+                path = folder / (c + suffix)
+                if path.is_file():
+                    return path
     return None
 
 

@@ -16,10 +16,16 @@ def retarget(
     sets: list[str],
     asf: Path | None,
     as_json: bool,
+    progress: bool = False,
 ) -> None:
+    import contextlib
+
+    from bench import progress as stages
     from bench.pipeline import retarget_clip, write_motion
 
-    run = retarget_clip(clip, robot, method, overrides=list(sets), asf=asf)
+    listening = stages.listening(stages.StderrLines(f"{clip.name} on {robot}, {method}")) if progress else None
+    with listening or contextlib.nullcontext():
+        run = retarget_clip(clip, robot, method, overrides=list(sets), asf=asf)
     if out is not None and run.result.motion is not None:
         write_motion(out, run)
     emit(run.record, as_json, _text)

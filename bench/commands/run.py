@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.lock import lock_report
 
 
 def run(
@@ -54,6 +55,12 @@ def run(
     meta["already_done"] = len(jobs) - len(todo)
     results.write_json(out / "meta.json", meta)
     log = sys.stderr
+    if meta["lock"]["differences"]:
+        log.write(
+            "mimicbench: note: versions differ from the tested lock (constraints.txt): "
+            + ", ".join(meta["lock"]["differences"])
+            + "\n"
+        )
     for note in notes:
         log.write(f"mimicbench: note: {note}\n")
     log.write(
@@ -87,12 +94,30 @@ def run(
     except Exception as exc:  # noqa: BLE001 - a report problem must not lose the results
         log.write(f"mimicbench: warning: report not written: {type(exc).__name__}: {exc}\n")
     log.write(f"mimicbench: {len(todo)} runs in {meta['elapsed_s']:.1f} s; results in {out}\n")
+    current = table[table["run_key"].isin({j.run_key for j in jobs})]
     if not quiet:
         from bench.compare import compare_table, format_table
 
-        current = table[table["run_key"].isin({j.run_key for j in jobs})]
         sys.stdout.write(format_table(compare_table(current, "method"), "method", "md") + "\n")
-    return 0
+    return _exit_status(current, log)
+
+
+def _exit_status(current, log) -> int:
+    """0 when every run of the suite ended ok, not_converged or infeasible (results); 1 when any
+    `failed`, with the count and the first error on stderr."""
+    if current.empty:
+        return 0
+    bad = current[current["status"].astype(str) == "failed"]
+    if bad.empty:
+        return 0
+    first = bad.iloc[0]
+    stage = first.get("failed_stage") if "failed_stage" in bad.columns else None
+    where = f" in stage {stage}" if isinstance(stage, str) and stage else ""
+    log.write(
+        f"mimicbench: error: {len(bad)} of {len(current)} runs failed; first: {first['clip']} / {first['robot']} / "
+        f"{first['method']}{where}: {first.get('error', '')}\n"
+    )
+    return 1
 
 
 def compare(dir: Path, by: str = "method", format: str = "md") -> int:
@@ -119,6 +144,7 @@ def _meta(spec, clip_paths, version: str, backend: str, workers: int, ray_addres
         "git": git_info(),
         "machine": machine_info(),
         "versions": package_versions(),
+        "lock": lock_report(),
         "backend": backend,
         "workers": workers,
         "ray_address": ray_address,
@@ -179,7 +205,9 @@ def package_versions() -> dict[str, str | None]:
         "pandas",
         "pyarrow",
         "mujoco",
+        "dm-control",
         "pin",
+        "coal",
         "clarabel",
         "example-robot-data",
         "rerun-sdk",
