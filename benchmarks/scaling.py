@@ -1,0 +1,127 @@
+"""Cost of each stage against clip length: windows of 2, 4, 8, 16, 32 (and 64 where a clip is that
+long) seconds cut from the start of long corpus clips, each stage timed alone on one core, then a
+fit per stage of time = a + b * L (slope b: CPU seconds per motion second) and of log time against
+log L (the exponent; 1 = linear).
+
+    python benchmarks/scaling.py --clips ../shared/corpus/cmu_subjects_01-09/01_06.bvh \\
+        --robots talos,g1 --methods kinematic,alm,sequential [--json out.json]
+
+Stages: reference (bench.reference.build_problem), solve (the method), plan_check (the independent
+1 kHz check), replay (MuJoCo, `held` legs, no log) and log (the same replay with the rerun
+recording, minus the replay alone). The corpus' longest trial is 42.8 s, so the 64 s window is
+skipped when no clip is that long (said in the output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+WINDOWS_S = (2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+STAGES = ("reference", "solve", "plan_check", "replay", "log")
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.process_time()
+    out = fn(*args, **kwargs)
+    return out, time.process_time() - t0
+
+
+def one_window(human, robot, method_name: str, rrd_dir: Path) -> dict[str, float]:
+    import methods
+    from bench.plancheck import check_plan
+    from bench.reference import build_problem
+    from bench.replay import replay
+
+    method = methods.get(method_name)
+    problem, t_ref = timed(build_problem, human, robot)
+    result, t_solve = timed(method.retarget, problem, methods.make_config(method, []))
+    if result.motion is None:
+        return {"status": result.status}
+    _, t_check = timed(check_plan, problem.model, problem.limits, result.motion)
+    _, t_replay = timed(replay, robot, result.motion, human=None, rrd_path=None)
+    rrd = rrd_dir / f"{human.name}_{robot.name}_{method_name}.rrd"
+    _, t_logged = timed(replay, robot, result.motion, human=human, rrd_path=str(rrd))
+    return {
+        "status": result.status,
+        "motion_s": float(result.motion.duration_s),
+        "reference": t_ref,
+        "solve": t_solve,
+        "plan_check": t_check,
+        "replay": t_replay,
+        "log": max(0.0, t_logged - t_replay),
+    }
+
+
+def fit(lengths: np.ndarray, times: np.ndarray) -> dict[str, float]:
+    """Slope of time = a + b L (s per motion-s) and the exponent of time ~ L^k (log-log fit)."""
+    b, a = np.polyfit(lengths, times, 1)
+    ok = times > 0
+    k = np.polyfit(np.log(lengths[ok]), np.log(times[ok]), 1)[0] if ok.sum() >= 2 else float("nan")
+    return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", nargs="+", required=True, type=Path)
+    ap.add_argument("--robots", default="talos,g1")
+    ap.add_argument("--methods", default="kinematic,alm,sequential")
+    ap.add_argument("--windows", default=",".join(f"{w:g}" for w in WINDOWS_S))
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    from bench.clips import load_clip
+    from bench.robots import load_robot
+
+    windows = [float(w) for w in args.windows.split(",")]
+    humans = [load_clip(p) for p in args.clips]
+    longest = max(h.duration_s for h in humans)
+    skipped = [w for w in windows if w > longest + 1e-6]
+    if skipped:
+        print(f"# windows {skipped} s skipped: the longest clip given is {longest:.1f} s")
+    windows = [w for w in windows if w not in skipped]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for robot_name in args.robots.split(","):
+            robot = load_robot(robot_name)
+            for method_name in args.methods.split(","):
+                # warm-up, discarded: model compiles, caches and first imports are not per-second costs
+                one_window(humans[0].window(0.0, min(windows)), robot, method_name, Path(tmp))
+                for w in windows:
+                    for human in humans:
+                        if human.duration_s + 1e-6 < w:
+                            continue
+                        cut = human.window(0.0, w)
+                        r = one_window(cut, robot, method_name, Path(tmp))
+                        r.update(robot=robot_name, method=method_name, clip=human.name, window_s=w)
+                        rows.append(r)
+                        print(json.dumps(r), flush=True)
+    fits = {}
+    print("\n| robot | method | stage | s per motion-s | exponent |\n|---|---|---|---:|---:|")
+    for robot_name in args.robots.split(","):
+        for method_name in args.methods.split(","):
+            part = [r for r in rows if r["robot"] == robot_name and r["method"] == method_name and "solve" in r]
+            if len(part) < 2:
+                continue
+            lengths = np.array([r["window_s"] for r in part])
+            for stage in STAGES:
+                f = fit(lengths, np.array([r[stage] for r in part]))
+                fits[f"{robot_name}/{method_name}/{stage}"] = f
+                print(f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['exponent']:.2f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
