@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -30,6 +31,18 @@ PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_r
 FIDELITY_KEYS = ("joint_rmse_rad", "keypoint_rmse_m")
 
 
+class Sources(NamedTuple):
+    """Where a run reads its clip and builds its reference: the plain functions by default; the
+    runner's workers pass their caches (bench.runjob.WorkerCache) so that the methods of one
+    clip x robot share them."""
+
+    load_clip: Callable[..., HumanMotion] = load_clip
+    build_problem: Callable[..., Problem] = build_problem
+
+
+PLAIN = Sources()
+
+
 class Retargeted(NamedTuple):
     human: HumanMotion
     robot: Any  # bench.robots.Robot
@@ -47,9 +60,10 @@ def retarget_clip(
     overrides: tuple[str, ...] | list[str] | dict[str, Any] = (),
     asf: str | Path | None = None,
     sigma: float = DEFAULT_SIGMA,
+    sources: Sources = PLAIN,
 ) -> Retargeted:
-    human = load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
-    return retarget_human(human, robot_name, method_name, overrides, sigma)
+    human = sources.load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
+    return retarget_human(human, robot_name, method_name, overrides, sigma, sources)
 
 
 def retarget_human(
@@ -58,12 +72,13 @@ def retarget_human(
     method_name: str,
     overrides: tuple[str, ...] | list[str] | dict[str, Any] = (),
     sigma: float = DEFAULT_SIGMA,
+    sources: Sources = PLAIN,
 ) -> Retargeted:
     """`retarget_clip` for a clip already read (e.g. a `HumanMotion.window` of one)."""
     method = methods.get(method_name)
     config = methods.make_config(method, overrides if isinstance(overrides, dict) else list(overrides))
     robot = load_robot(robot_name)
-    problem = build_problem(human, robot, sigma=sigma)
+    problem = sources.build_problem(human, robot, sigma=sigma)
     t0 = time.perf_counter()
     try:
         result = method.retarget(problem, config)

@@ -22,7 +22,7 @@ from typing import Any
 
 import pandas as pd
 
-from bench.commands import to_jsonable
+from bench.jsonable import to_jsonable
 
 ROWS_DIR = "rows"
 ID_COLUMNS = ["clip", "robot", "method", "status", "error", "run_key"]

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from bench.runner import Job
+from bench.jobs import Job
+from bench.jsonable import to_jsonable
 
 SERIES_HZ = 100.0
 SNAPSHOTS = 6
@@ -34,47 +35,57 @@ def execute(job: Job) -> dict[str, Any]:
     return _method(job)
 
 
-@functools.lru_cache(maxsize=4)
-def _human(clip_path: str, asf: str | None):
-    from bench.clips import load_clip
+class WorkerCache:
+    """A worker's clip and reference caches, passed to bench.pipeline as its `Sources`.
 
-    return load_clip(Path(clip_path), asf=asf)
+    Clips: the last four read. References: the clip x robot this worker last ran (the reference
+    costs seconds on a long clip; the methods of a clip x robot share it, and the scheduler keeps
+    them on one worker). A cached reference is shared by several runs, so its arrays are made
+    read-only: no method may edit it."""
+
+    def __init__(self) -> None:
+        self.human = functools.lru_cache(maxsize=4)(self._read)
+        self._problems: dict[tuple, Any] = {}
+
+    @staticmethod
+    def _read(clip_path: str, asf: str | None):
+        from bench.clips import load_clip
+
+        return load_clip(Path(clip_path), asf=asf)
+
+    def load_clip(self, path, asf=None):
+        return self.human(str(path), None if asf is None else str(asf))
+
+    def build_problem(self, human, robot, sigma=None, **kwargs):
+        from bench.reference import build_problem
+
+        key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
+        if key not in self._problems:
+            self._problems.clear()  # one clip x robot at a time
+            args = {} if sigma is None else {"sigma": sigma}
+            problem = build_problem(human, robot, **args, **kwargs)
+            for value in vars(problem).values():
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            self._problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
+        return self._problems[key][1]
+
+    def sources(self):
+        from bench.pipeline import Sources
+
+        return Sources(load_clip=self.load_clip, build_problem=self.build_problem)
 
 
-_problems: dict[tuple, Any] = {}
-
-
-def _cached_problem(human, robot, sigma=None, **kwargs):
-    """bench.reference.build_problem, memoised per worker for the clip x robot it last ran (the
-    reference costs seconds on a long clip; the three methods of a clip x robot share it)."""
-    from bench.reference import build_problem
-
-    key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
-    if key not in _problems:
-        _problems.clear()  # one clip x robot at a time: the scheduler keeps them together
-        args = {} if sigma is None else {"sigma": sigma}
-        problem = build_problem(human, robot, **args, **kwargs)
-        for value in vars(problem).values():  # shared by several runs: no method may edit it
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-        _problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
-    return _problems[key][1]
-
-
-@functools.cache
-def _install_caches() -> None:
-    """Route the pipeline's clip reading and reference building through the worker's caches."""
-    from bench import pipeline
-
-    pipeline.load_clip = lambda path, asf=None: _human(str(path), None if asf is None else str(asf))
-    pipeline.build_problem = _cached_problem
+_cache = WorkerCache()  # one per worker process (the jobs of a worker run one after another)
 
 
 def _method(job: Job) -> dict[str, Any]:
     from bench import pipeline
 
-    _install_caches()
-    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf)
+    sources = _cache.sources()
+    rt = pipeline.retarget_clip(
+        Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf, sources=sources
+    )
     row = flatten_record(rt.record)
     motion = rt.result.motion
     if motion is None:
@@ -102,7 +113,7 @@ def _external(job: Job) -> dict[str, Any]:
     imported = load_motion_file(Path(job.motion_file), job.motion_format, job.robot, job.fps)
     robot = load_robot(job.robot)
     motion = imported.motion
-    human = _human(job.clip_path, job.asf)
+    human = _cache.load_clip(job.clip_path, job.asf)
     problem = build_problem(human, robot)
     plan = check_plan(robot.upper_model, robot.limits, motion)
     clip_s = problem.duration_s
@@ -166,8 +177,6 @@ def _cell(value: Any) -> Any:
         return value
     if hasattr(value, "__fspath__"):
         return str(value)
-    from bench.commands import to_jsonable
-
     return json.dumps(to_jsonable(value))
 
 

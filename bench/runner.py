@@ -1,8 +1,7 @@
 """Run many jobs (clip x robot x method), each isolated, with timeouts, resume and progress.
 
-A `Job` is everything one run needs, picklable. `expand_jobs` turns a suite into jobs with their
-`run_key`; `run_jobs` executes the ones not done yet on a backend and hands every finished row to
-`on_row` as it comes:
+A `Job` (bench.jobs) is everything one run needs, picklable, with its `run_key`; this module is the
+backends: `run_jobs` executes the jobs on one and hands every finished row to `on_row` as it comes:
 
 - `local`: a pool of worker processes (spawn context) that live across runs, so imports, robot
   models and caches load once per worker. Each run has a deadline; a worker past it is killed
@@ -15,289 +14,25 @@ A `Job` is everything one run needs, picklable. `expand_jobs` turns a suite into
   (a shared file system): tasks read the clips and write motions/, rrd/ and series/ themselves;
   the rows come back to this process, which writes them.
 
-The job function (`execute`, default `bench.runjob.execute`) returns a flat dict of metrics with
+The job function (`execute`: bench.runjob.execute, or a stand-in in tests) returns a flat dict of metrics with
 `status`; any exception it raises becomes a `failed` row with a one-line `error`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
-import hashlib
 import json
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.jobs import Job, code_version, expand_jobs  # noqa: F401 - the jobs' names, kept for callers
 
-Execute = Callable[["Job"], dict]
-KEY_LENGTH = 20  # hex digits of the sha256 kept in run_key
-
-
-@dataclass(frozen=True)
-class Job:
-    clip: str  # clip id (file stem)
-    clip_path: str
-    robot: str
-    label: str  # the `method` column: a method entry's label or an external entry's label
-    method: str  # the method run ("" for external motions)
-    overrides: tuple[tuple[str, Any], ...]
-    config: dict[str, Any]  # the method's full config after overrides (or the import settings)
-    run_key: str
-    out_dir: str
-    timeout_s: float
-    replay: dict[str, Any] = field(default_factory=dict)
-    source: str = "method"  # "method" | "external"
-    motion_file: str = ""  # external: the motion file
-    motion_format: str = "auto"
-    fps: float | None = None
-    asf: str | None = None
-    code_version: str = ""
-
-    @property
-    def stem(self) -> str:
-        """File-name stem of this run's outputs (motion, rrd, time series)."""
-        return f"{self.clip}__{self.robot}__{self.label}__{self.run_key[:12]}"
-
-    @property
-    def name(self) -> str:
-        return f"{self.clip} {self.robot} {self.label}"
-
-
-# ----------------------------------------------------------------------------- run keys
-
-
-_hash_cache: dict[tuple[str, int, int], str] = {}
-
-
-def file_sha256(path: str | Path) -> str:
-    path = Path(path)
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _hash_cache:
-        digest = hashlib.sha256()
-        with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                digest.update(chunk)
-        _hash_cache[key] = digest.hexdigest()
-    return _hash_cache[key]
-
-
-# sources that shape tables and reports but not a run's numbers or files: editing them keeps results
-_NOT_RESULTS = (
-    "bench/suites/",
-    "bench/commands/",
-    "bench/cli.py",
-    "bench/compare.py",
-    "bench/report.py",
-    "bench/snapshots.py",
-)
-
-
-def code_version() -> str:
-    """Package version + a hash of the source that decides results (bench/ and methods/ code and
-    data files, less the presentation modules in _NOT_RESULTS), so an edit that can change a run
-    gives new run keys; the git commit goes into meta.json.
-    `$MIMICBENCH_CODE_VERSION` replaces it (to keep results across edits known not to matter)."""
-    pinned = os.environ.get("MIMICBENCH_CODE_VERSION")
-    if pinned:
-        return pinned
-    from importlib.metadata import PackageNotFoundError, version
-
-    from bench.paths import REPO_ROOT
-
-    try:
-        pkg = version("mimicbench")
-    except PackageNotFoundError:
-        pkg = "0"
-    digest = hashlib.sha256()
-    files: list[Path] = []
-    for top in ("bench", "methods"):
-        root = REPO_ROOT / top
-        files += [p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".json") and p.is_file()]
-    for p in sorted(files):
-        rel = p.relative_to(REPO_ROOT).as_posix()
-        if rel.startswith(_NOT_RESULTS) or "__pycache__" in rel:
-            continue
-        digest.update(rel.encode() + b"\0" + p.read_bytes() + b"\0")
-    return f"{pkg}+{digest.hexdigest()[:12]}"
-
-
-def robot_fingerprint(name: str) -> str:
-    """sha256 of the robot's TOML and the URDF (and SRDF) it names."""
-    from bench.paths import robots_dir
-    from bench.robots.spec import load_spec
-
-    toml = robots_dir() / f"{name}.toml"
-    if not toml.is_file():
-        known = sorted(p.stem for p in robots_dir().glob("*.toml"))
-        raise BadInput(f"unknown robot {name!r} (known: {', '.join(known)})")
-    digest = hashlib.sha256(toml.read_bytes())
-    spec = load_spec(toml)
-    for path in (spec.model.urdf, spec.model.srdf):
-        if path is not None:
-            digest.update(file_sha256(path).encode())
-    return digest.hexdigest()
-
-
-def make_run_key(parts: dict[str, Any]) -> str:
-    text = json.dumps(parts, sort_keys=True, default=str, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:KEY_LENGTH]
-
-
-# ----------------------------------------------------------------------------- jobs
-
-
-def expand_jobs(
-    suite: Any, clip_paths: list[Path], out_dir: Path, version: str | None = None
-) -> tuple[list[Job], list[str]]:
-    """Every clip x robot x (method entry | external entry) of the suite, with its run key.
-
-    Returns the jobs and notes on what was left out (an external folder without a file for a clip).
-    """
-    import methods as method_registry
-    from bench.clips import asf_for
-    from bench.suite import clip_id
-
-    version = version or code_version()
-    notes: list[str] = []
-    robots = {r: robot_fingerprint(r) for r in suite.robots}
-    for e in suite.external:
-        for r in e.robots or ():
-            robots.setdefault(r, robot_fingerprint(r))
-    configs = {}
-    for m in suite.methods:
-        method = method_registry.get(m.method)
-        cfg = method_registry.make_config(method, dict(m.overrides))
-        configs[m.label] = _plain(method_registry.config_dict(cfg))
-    replay = dict(suite.replay)
-    _check_replay_settings(replay, suite.source)
-    jobs: list[Job] = []
-    for clip_path in clip_paths:
-        clip_path = Path(clip_path)
-        cid = clip_id(clip_path)
-        asf = asf_for(clip_path) if clip_path.suffix.lower() == ".amc" else None
-        clip_hash = file_sha256(clip_path) + (file_sha256(asf) if asf else "")
-        common = dict(clip=cid, clip_path=str(clip_path), out_dir=str(out_dir), timeout_s=suite.timeout_s)
-        for robot in suite.robots:
-            for m in suite.methods:
-                key = make_run_key(
-                    {
-                        "clip": clip_hash,
-                        "clip_id": cid,
-                        "robot": robots[robot],
-                        "label": m.label,
-                        "method": m.method,
-                        "config": configs[m.label],
-                        "replay": replay,
-                        "code": version,
-                    }
-                )
-                jobs.append(
-                    Job(
-                        robot=robot,
-                        label=m.label,
-                        method=m.method,
-                        overrides=m.overrides,
-                        config=configs[m.label],
-                        run_key=key,
-                        replay=replay,
-                        asf=str(asf) if asf else None,
-                        code_version=version,
-                        **common,
-                    )
-                )
-        for e in suite.external:
-            for robot in e.robots or suite.robots:
-                found = _match_external(e.folder, cid, robot)
-                if found is None:
-                    notes.append(f"{e.label}: no motion file for {cid} on {robot} in {e.folder}")
-                    continue
-                if e.robots is None and found.parent.resolve() == Path(e.folder).resolve():
-                    made_for = _robot_of(found, e.format, e.fps)
-                    if made_for is not None and made_for != robot:
-                        continue  # another robot's file: not a run of this one
-                config = {"format": e.format, "fps": e.fps, "file": Path(found).name}
-                key = make_run_key(
-                    {
-                        "clip": clip_hash,
-                        "clip_id": cid,
-                        "robot": robots[robot],
-                        "label": e.label,
-                        "external": file_sha256(found),
-                        "config": config,
-                        "replay": replay,
-                        "code": version,
-                    }
-                )
-                jobs.append(
-                    Job(
-                        robot=robot,
-                        label=e.label,
-                        method="",
-                        overrides=(),
-                        config=config,
-                        run_key=key,
-                        replay=replay,
-                        source="external",
-                        motion_file=str(found),
-                        motion_format=e.format,
-                        fps=e.fps,
-                        asf=str(asf) if asf else None,
-                        code_version=version,
-                        **common,
-                    )
-                )
-    return jobs, notes
-
-
-@functools.cache
-def _robot_of(path: Path, fmt: str, fps: float | None) -> str | None:
-    """The robot a motion file is for, as the importer reads it (None when it cannot tell)."""
-    try:
-        from bench.importers import load_motion_file
-
-        return str(load_motion_file(path, fmt, None, fps).robot)
-    except Exception:  # noqa: BLE001 - undecided: the run itself will report the problem
-        return None
-
-
-def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
-    """[replay] keys are bench.replay.replay keyword arguments, plus rrd and timeseries (bools)."""
-    import inspect
-
-    from bench.replay import replay
-
-    params = inspect.signature(replay).parameters
-    allowed = {n for n, p in params.items() if p.kind == p.KEYWORD_ONLY and n not in ("human", "rrd_path")}
-    for key, value in settings.items():
-        if key in ("rrd", "timeseries"):
-            if not isinstance(value, bool):
-                raise BadInput(f"[replay] {key} must be true or false", source)
-        elif key not in allowed:
-            raise BadInput(
-                f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
-            )
-
-
-def _match_external(folder: Path, cid: str, robot: str) -> Path | None:
-    if not Path(folder).is_dir():
-        raise BadInput("external folder does not exist", folder)
-    from bench.importers import match_external
-
-    found = match_external(Path(folder), cid, robot=robot)
-    return Path(found) if found else None
-
-
-def _plain(obj: Any) -> Any:
-    """JSON-plain copy (tuples to lists) so keys and rows compare equal after a round trip."""
-    return json.loads(json.dumps(obj, default=str))
+Execute = Callable[[Job], dict]
 
 
 # ----------------------------------------------------------------------------- rows
@@ -360,14 +95,13 @@ def run_jobs(
     jobs: list[Job],
     on_row: Callable[[Job, dict], None],
     *,
-    execute: Execute | None = None,
+    execute: Execute,
     backend: str = "local",
     workers: int | None = None,
     ray_address: str | None = None,
 ) -> None:
-    """Execute `jobs`, calling `on_row(job, row)` in this process as each one finishes."""
-    if execute is None:
-        from bench.runjob import execute
+    """Execute `jobs` with `execute` (e.g. bench.runjob.execute), calling `on_row(job, row)` in this
+    process as each one finishes."""
     workers = max(1, workers or default_workers())
     if not jobs:
         return

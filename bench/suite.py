@@ -43,13 +43,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from bench.clips.formats import clip_suffixes
 from bench.errors import BadInput
 
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
-CLIP_SUFFIXES = (".bvh", ".amc")
 _TOP_KEYS = {"name", "description", "clips", "subfolders", "robots", "methods", "timeout_s", "replay", "external"}
 _EXTERNAL_KEYS = {"label", "folder", "format", "fps", "robots"}
-_FORMATS = ("auto", "npz", "gmr", "csv", "mjlab")
 
 
 @dataclass(frozen=True)
@@ -249,9 +248,9 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
         expanded = _expand(entry, base)
         if any(ch in entry for ch in "*?["):
             hits = sorted(Path(p) for p in glob.glob(str(expanded), recursive=True))
-            hits = [h for h in hits if h.suffix.lower() in CLIP_SUFFIXES and h.is_file()]
+            hits = [h for h in hits if h.suffix.lower() in clip_suffixes() and h.is_file()]
             if not hits:
-                raise BadInput(f"clip pattern {entry!r} matches no .bvh or .amc file", suite.source)
+                raise BadInput(f"clip pattern {entry!r} matches no {' or '.join(clip_suffixes())} file", suite.source)
             found.extend(hits)
         elif expanded.is_dir():
             found.extend(find_clips([expanded]))
@@ -279,7 +278,7 @@ def clip_id(path: Path) -> str:
 def _is_id(entry: str, base: Path) -> bool:
     if any(ch in entry for ch in "*?[") or "/" in entry or os.sep in entry or entry.startswith("~"):
         return False
-    if Path(entry).suffix.lower() in CLIP_SUFFIXES:
+    if Path(entry).suffix.lower() in clip_suffixes():
         return False
     return not _expand(entry, base).exists()
 
@@ -318,6 +317,8 @@ def _methods(value: Any, bad) -> list[MethodEntry]:
 
 
 def _external(value: Any, base: Path, bad) -> list[ExternalEntry]:
+    from bench.importers import formats as importer_formats
+
     if isinstance(value, dict):  # [external.gmr] tables
         value = [{"label": k, **v} if isinstance(v, dict) else v for k, v in value.items()]
     if not isinstance(value, list):
@@ -330,8 +331,9 @@ def _external(value: Any, base: Path, bad) -> list[ExternalEntry]:
         if unknown:
             raise bad(f"unknown key {unknown[0]!r} in an external entry (known: {', '.join(sorted(_EXTERNAL_KEYS))})")
         fmt = str(table.get("format", "auto"))
-        if fmt not in _FORMATS:
-            raise bad(f"external format {fmt!r} is not one of {', '.join(_FORMATS)}", fmt)
+        known = ("auto", *importer_formats())
+        if fmt not in known:
+            raise bad(f"external format {fmt!r} is not one of {', '.join(known)}", fmt)
         fps = table.get("fps")
         if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0):
             raise bad(f"external fps must be a positive number, got {fps!r}", "fps")

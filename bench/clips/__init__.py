@@ -4,71 +4,62 @@
     human = load_clip("cmu_02_05_punch_strike.bvh")     # metres, Z-up, facing +X
     human.position("right_wrist")                        # [T, 3], canonical joint names
 
-Modules: bvh (BVH reader/writer), asfamc (ASF/AMC reader), skeleton (RawClip, forward
-kinematics), build (units, axes, heading, floor), conventions (canonical joint names), catalog
-(clips/catalog.toml, checksums), demo (the project's own generated clips).
+Modules: formats (the table of clip formats), bvh (BVH reader/writer), asfamc (ASF/AMC reader),
+skeleton (RawClip, forward kinematics), build (units, axes, heading, floor), conventions (canonical
+joint names), catalog (clips/catalog.toml, checksums), demo (the project's own generated clips).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NoReturn
 
+from bench.clips import formats
+from bench.clips.asfamc import asf_for
+from bench.clips.formats import sidecars
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
 
-CLIP_SUFFIXES = (".bvh", ".amc")
-
-__all__ = ["HumanMotion", "find_clips", "load_clip", "asf_for"]
-
-
-def asf_for(amc: Path) -> Path | None:
-    """The ASF skeleton of an AMC file in the same folder: `SS_TT.amc` -> `SS.asf`, else `SS_TT.asf`."""
-    stem = amc.stem
-    candidates = [stem.split("_")[0], stem]
-    for c in candidates:
-        for suffix in (".asf", ".ASF"):
-            path = amc.with_name(c + suffix)
-            if path.is_file():
-                return path
-    return None
+__all__ = ["HumanMotion", "find_clips", "load_clip", "asf_for", "sidecars"]
 
 
 def load_clip(path: str | Path, asf: str | Path | None = None) -> HumanMotion:
-    """Read a .bvh file, or a CMU .amc file with its .asf skeleton (`asf`, else found beside it)."""
+    """Read a clip file of any registered format (bench.clips.formats): a .bvh file, or a CMU
+    .amc file with its .asf skeleton (`asf`, else found beside it)."""
     from bench.clips.build import build_human
 
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".bvh":
-        from bench.clips.bvh import bvh_to_raw, read_bvh
-
-        if asf is not None:
-            raise BadInput("an ASF skeleton (--asf) goes with an .amc clip, not a .bvh file", path)
-        return build_human(bvh_to_raw(read_bvh(path)), path)
-    if suffix == ".amc":
-        from bench.clips.asfamc import amc_to_raw, read_amc, read_asf
-
+    fmt = formats.format_of(path)
+    if fmt is None:
+        _not_a_clip(path)
+    takes_sidecar = hasattr(fmt, "sidecars")
+    if asf is not None and not takes_sidecar:
+        with_sidecars = " or ".join(s for m in formats.formats() if hasattr(m, "sidecars") for s in m.SUFFIXES)
+        raise BadInput(f"an ASF skeleton (--asf) goes with an {with_sidecars} clip, not a {path.suffix} file", path)
+    sidecar = None
+    if takes_sidecar:
         if not path.is_file():
             raise BadInput("no such file", path)
-        skeleton_path = Path(asf) if asf is not None else asf_for(path)
-        if skeleton_path is None:
-            raise BadInput(
-                f"no ASF skeleton for this AMC (looked for {path.stem.split('_')[0]}.asf beside it); give --asf FILE",
-                path,
-            )
-        skeleton = read_asf(skeleton_path)
-        return build_human(amc_to_raw(skeleton, read_amc(path, skeleton)), path)
-    if suffix == ".asf":
-        amcs = sorted(p.name for p in path.parent.glob(f"{path.stem}_*.amc")) if path.parent.is_dir() else []
-        hint = f" (beside it: {', '.join(amcs[:3])})" if amcs else " and there is no AMC beside it"
-        raise BadInput(f"an ASF file is a skeleton without motion: give its AMC file{hint}", path)
+        found = fmt.sidecars(path)
+        sidecar = Path(asf) if asf is not None else (found[0] if found else None)
+        if sidecar is None:
+            raise BadInput(fmt.missing_sidecar(path), path)
+    return build_human(fmt.read_clip(path, sidecar), path)
+
+
+def _not_a_clip(path: Path) -> NoReturn:
+    owner = formats.sidecar_format(path)
+    if owner is not None:
+        raise BadInput(owner.sidecar_given(path), path)
     if not path.exists():
         raise BadInput("no such file", path)
-    raise BadInput(f"not a clip file: expected .bvh or .amc, got {path.suffix or 'no extension'!r}", path)
+    expected = " or ".join(formats.clip_suffixes())
+    raise BadInput(f"not a clip file: expected {expected}, got {path.suffix or 'no extension'!r}", path)
 
 
 def find_clips(dirs: list[Path] | list[str]) -> list[Path]:
-    """Every .bvh file, and every .amc file that has its .asf, in the given directories (sorted).
+    """Every clip file with its sidecars (a .bvh file, an .amc file that has its .asf), in the
+    given directories (sorted).
 
     A directory's `asfamc/` sub-folder is searched too. An empty list means the generated demo
     clips. A file given instead of a directory is taken as it is.
@@ -87,9 +78,7 @@ def find_clips(dirs: list[Path] | list[str]) -> list[Path]:
         for folder in (d, d / "asfamc"):
             if not folder.is_dir():
                 continue
-            for p in sorted(folder.iterdir()):
-                if p.suffix.lower() == ".bvh" or (p.suffix.lower() == ".amc" and asf_for(p) is not None):
-                    found.append(p)
+            found += [p for p in sorted(folder.iterdir()) if formats.is_complete(p)]
     seen: set[Path] = set()
     unique = []
     for p in found:

@@ -389,3 +389,42 @@ def amc_to_raw(skeleton: AsfSkeleton, motion: AmcMotion) -> RawClip:
         dropped_frames=(),
         units_to_m=unit,
     )
+
+
+# ----------------------------------------------------------------------------- the clip format (bench.clips.formats)
+
+FORMAT = "asf/amc"
+SUFFIXES = (".amc",)
+SIDECAR = "asf"
+SIDECAR_SUFFIXES = (".asf",)
+
+
+def asf_for(amc: Path) -> Path | None:
+    """The ASF skeleton of an AMC file in the same folder: `SS_TT.amc` -> `SS.asf`, else `SS_TT.asf`."""
+    for stem in (amc.stem.split("_")[0], amc.stem):
+        for suffix in (".asf", ".ASF"):
+            path = amc.with_name(stem + suffix)
+            if path.is_file():
+                return path
+    return None
+
+
+def sidecars(amc: Path) -> tuple[Path, ...]:
+    asf = asf_for(amc)
+    return (asf,) if asf is not None else ()
+
+
+def missing_sidecar(amc: Path) -> str:
+    return f"no ASF skeleton for this AMC (looked for {amc.stem.split('_')[0]}.asf beside it); give --asf FILE"
+
+
+def sidecar_given(asf: Path) -> str:
+    amcs = sorted(p.name for p in asf.parent.glob(f"{asf.stem}_*.amc")) if asf.parent.is_dir() else []
+    hint = f" (beside it: {', '.join(amcs[:3])})" if amcs else " and there is no AMC beside it"
+    return f"an ASF file is a skeleton without motion: give its AMC file{hint}"
+
+
+def read_clip(path: Path, sidecar: Path | None = None) -> RawClip:
+    """The AMC at `path` on the skeleton `sidecar` (its .asf; bench.clips.load_clip finds it)."""
+    skeleton = read_asf(sidecar)
+    return amc_to_raw(skeleton, read_amc(path, skeleton))

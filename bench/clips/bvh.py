@@ -402,3 +402,13 @@ def write_bvh(
     np.savetxt(out, np.asarray(data, float), fmt=f"%.{decimals}f", delimiter=" ")
     path.write_text(out.getvalue())
     return path
+
+
+# ----------------------------------------------------------------------------- the clip format (bench.clips.formats)
+
+FORMAT = "bvh"
+SUFFIXES = (".bvh",)
+
+
+def read_clip(path: Path, sidecar: Path | None = None) -> RawClip:
+    return bvh_to_raw(read_bvh(path))

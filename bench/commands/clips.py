@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from bench.clips import HumanMotion, asf_for, find_clips, load_clip
+from bench.clips import HumanMotion, find_clips, formats, load_clip
 from bench.clips import demo as demo_clips
 from bench.clips.catalog import identify
 from bench.commands import emit
@@ -24,7 +24,7 @@ def clips_list(dirs: list[Path], as_json: bool) -> None:
         row: dict[str, Any] = {
             "path": str(path),
             "file": path.name,
-            "format": "asf/amc" if path.suffix.lower() == ".amc" else "bvh",
+            "format": formats.format_of(path).FORMAT,
             "status": found.status,
             "sha256": found.sha256,
             "id": entry.id if entry else path.stem,
@@ -34,10 +34,11 @@ def clips_list(dirs: list[Path], as_json: bool) -> None:
             "fps": entry.fps if entry else demo_clips.FPS if demo else None,
             "frames": entry.frames if entry else None,
         }
-        if path.suffix.lower() == ".amc":
-            asf = asf_for(path)
-            row["asf"] = str(asf) if asf else None
-            row["asf_status"] = identify(asf).status if asf else None
+        fmt = formats.format_of(path)
+        if hasattr(fmt, "sidecars"):  # e.g. an AMC's skeleton: "asf", "asf_status"
+            found = fmt.sidecars(path)
+            row[fmt.SIDECAR] = str(found[0]) if found else None
+            row[f"{fmt.SIDECAR}_status"] = identify(found[0]).status if found else None
         rows.append(row)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("verified", "modified", "unknown", "demo")}
     result = {

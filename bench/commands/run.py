@@ -28,7 +28,8 @@ def run(
     quiet: bool = False,
 ) -> int:
     """Run the suite into `out`, then print the comparison table (by method) on stdout."""
-    from bench import results, runner
+    from bench import results, runjob, runner
+    from bench.jobs import code_version, expand_jobs
     from bench.paths import clip_search_path
     from bench.suite import load_suite, resolve_clips, with_overrides
 
@@ -44,8 +45,8 @@ def run(
     for sub in ("rows", "motions", "rrd", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     results.clean_partials(out)
-    version = runner.code_version()
-    jobs, notes = runner.expand_jobs(spec, clip_paths, out, version)
+    version = code_version()
+    jobs, notes = expand_jobs(spec, clip_paths, out, version)
     done = results.done_keys(out) if resume else set()
     todo = [j for j in jobs if j.run_key not in done]
     n_workers = workers or runner.default_workers()
@@ -72,6 +73,7 @@ def run(
 
     start = time.monotonic()
     try:
+        execute = execute or runjob.execute
         runner.run_jobs(todo, on_row, execute=execute, backend=backend, workers=n_workers, ray_address=ray_address)
     finally:
         progress.close()

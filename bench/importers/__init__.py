@@ -17,6 +17,14 @@ The motion is a C2 curve through the samples (a cubic not-a-knot interpolating B
 npz's own stored spline); the plan check judges the velocities and accelerations (hence torques)
 of that curve, not any velocities the file stores.
 
+An importer is one module registered in `IMPORTERS` (or by `register(module)`), defining
+    FORMAT: str                     # its --format name
+    SUFFIXES: tuple[str, ...]       # file suffixes that are this format whatever the content
+    NPZ: str                        # (archive formats only) what it is, for the "neither" error
+    def sniff(path, head: bytes) -> bool    # content test when no suffix decides (optional)
+    def read(path: Path, fps: float | None) -> Raw
+`detect_format` asks the suffixes first, then each importer's `sniff`, in the table's order.
+
 `match_external(folder, clip_id) -> Path | None` finds the motion file for a clip in a folder of
 third-party outputs (suites' `external` entries), by file stem.
 """
@@ -24,28 +32,66 @@ third-party outputs (suites' `external` entries), by file stem.
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
 from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.interpolate import BSpline
 
+from bench.clips.formats import clip_suffixes
 from bench.errors import BadInput
 from bench.importers import csvfile, gmr, mjlab, ours
 from bench.importers.mapping import Mapping, Raw, choose_robot, documented_joint_order, map_joints
+from bench.importers.npzfile import is_archive, read_npz
 from bench.motion import Motion
 
-FORMATS = ("npz", "gmr", "csv", "mjlab")
-MOTION_SUFFIXES = {".npz": None, ".pkl": "gmr", ".pickle": "gmr", ".csv": "csv"}
-CLIP_SUFFIXES = (".bvh", ".amc")
+# the importers, in the order their `sniff` is asked (our own npz before mjlab's)
+IMPORTERS: list[ModuleType] = [ours, gmr, csvfile, mjlab]
+FORMATS = tuple(m.FORMAT for m in IMPORTERS)  # the built-in ones ("npz", "gmr", "csv", "mjlab")
 
 __all__ = [
     "FORMATS",
+    "IMPORTERS",
     "Imported",
     "detect_format",
     "documented_joint_order",
+    "formats",
     "load_motion_file",
     "match_external",
+    "register",
 ]
+
+
+def register(module: ModuleType) -> None:
+    """Add an importer (see the module docstring for what it defines); its name must be new."""
+    for attr in ("FORMAT", "SUFFIXES", "read"):
+        if not hasattr(module, attr):
+            raise TypeError(f"{module.__name__} is not an importer: no {attr}")
+    if module.FORMAT in formats() or module.FORMAT == "auto":
+        raise ValueError(f"{module.__name__}: format {module.FORMAT!r} is already registered")
+    IMPORTERS.append(module)
+
+
+def unregister(module: ModuleType) -> None:
+    IMPORTERS[:] = [m for m in IMPORTERS if m is not module]
+
+
+def formats() -> tuple[str, ...]:
+    """Every registered format name, in the table's order."""
+    return tuple(m.FORMAT for m in IMPORTERS)
+
+
+def motion_suffixes() -> tuple[str, ...]:
+    """The suffixes of motion files (what a folder of third-party outputs is searched for)."""
+    named = [s for m in IMPORTERS for s in m.SUFFIXES]
+    return tuple(dict.fromkeys(named + ([".npz"] if any(hasattr(m, "NPZ") for m in IMPORTERS) else [])))
+
+
+def _importer(fmt: str) -> ModuleType:
+    found = next((m for m in IMPORTERS if fmt == m.FORMAT), None)
+    if found is None:
+        raise BadInput(f"unknown format {fmt!r} (formats: auto, {', '.join(formats())})")
+    return found
 
 
 class Imported(NamedTuple):
@@ -81,44 +127,25 @@ class Imported(NamedTuple):
 
 
 def detect_format(path: str | Path) -> str:
-    """By extension (.pkl/.pickle, .csv, .npz by its keys), else by the first bytes."""
+    """By suffix (.pkl/.pickle, .csv), else by content (an .npz by its keys, a pickle, numbers)."""
     path = Path(path)
-    fmt = MOTION_SUFFIXES.get(path.suffix.lower(), "")
-    if fmt:
-        return fmt
+    suffix = path.suffix.lower()
+    named = next((m for m in IMPORTERS if suffix in m.SUFFIXES), None)
+    if named is not None:
+        return named.FORMAT
     try:
         with path.open("rb") as f:
             head = f.read(4)
     except OSError as exc:
         raise BadInput(f"cannot read ({exc.strerror or exc})", path) from None
-    if path.suffix.lower() == ".npz" or head.startswith(b"PK"):
-        return _npz_kind(path)
-    if head[:1] == b"\x80":
-        return "gmr"
-    if path.suffix.lower() in (".txt", "") and head and head[:1] in b"+-.0123456789":
-        return "csv"
-    raise BadInput(f"cannot tell the format of this file: give --format ({', '.join(FORMATS)})", path)
-
-
-def _npz_kind(path: Path) -> str:
-    keys = set(_read_npz(path))
-    if {"times", "joint_names", "q"} <= keys:
-        return "npz"
-    if "joint_pos" in keys:
-        return "mjlab"
-    raise BadInput(
-        f"an .npz that is neither a mimicbench motion (times, joint_names, q) nor an mjlab one (fps, joint_pos); "
-        f"keys: {', '.join(sorted(keys))}",
-        path,
-    )
-
-
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except Exception as exc:  # noqa: BLE001 - any unreadable archive is bad input
-        raise BadInput(f"not a readable .npz ({type(exc).__name__}: {exc})", path) from None
+    for m in IMPORTERS:
+        if hasattr(m, "sniff") and m.sniff(path, head):
+            return m.FORMAT
+    if is_archive(path, head):
+        kinds = " nor ".join(m.NPZ for m in IMPORTERS if hasattr(m, "NPZ"))
+        keys = ", ".join(sorted(read_npz(path)))
+        raise BadInput(f"an .npz that is neither {kinds}; keys: {keys}", path)
+    raise BadInput(f"cannot tell the format of this file: give --format ({', '.join(formats())})", path)
 
 
 def load_motion_file(
@@ -133,16 +160,7 @@ def load_motion_file(
     if not path.is_file():
         raise BadInput("no such file", path)
     fmt = detect_format(path) if format == "auto" else format
-    if fmt == "gmr":
-        raw = gmr.read(path, fps)
-    elif fmt == "csv":
-        raw = csvfile.read(path, fps)
-    elif fmt == "mjlab":
-        raw = mjlab.read(path, fps, _read_npz(path))
-    elif fmt == "npz":
-        raw = ours.read(path, fps)
-    else:
-        raise BadInput(f"unknown format {format!r} (formats: auto, {', '.join(FORMATS)})")
+    raw = _importer(fmt).read(path, fps)
     rob = choose_robot(path, robot, raw)
     n_cols = len(raw.motion.joint_names) if raw.motion is not None else raw.q.shape[1]
     mapping = map_joints(path, rob, raw, n_cols)
@@ -239,12 +257,12 @@ def match_external(folder: str | Path, clip_id: str | Path, robot: str | None = 
             return found
     name = Path(str(clip_id)).name
     stem = name
-    for suffix in CLIP_SUFFIXES:
+    for suffix in clip_suffixes():
         if stem.lower().endswith(suffix):
             stem = stem[: -len(suffix)]
             break
     wanted = {stem, name}
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MOTION_SUFFIXES)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in motion_suffixes())
     for fold in (False, True):
         key = (lambda s: s.lower()) if fold else (lambda s: s)
         keys = {key(w) for w in wanted}

@@ -12,7 +12,14 @@ import numpy as np
 from bench.errors import BadInput
 from bench.importers.mapping import Raw, check_fps
 
+FORMAT = "csv"
+SUFFIXES = (".csv",)
 ROOT_COLUMNS = 7  # x y z qx qy qz qw
+
+
+def sniff(path: Path, head: bytes) -> bool:
+    """A text file of numbers named .txt or nothing."""
+    return path.suffix.lower() in (".txt", "") and bool(head) and head[:1] in b"+-.0123456789"
 
 
 def read(path: Path, fps: float | None) -> Raw:

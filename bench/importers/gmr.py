@@ -15,6 +15,13 @@ from bench.errors import BadInput
 from bench.importers.mapping import Raw, check_finite, check_fps
 from bench.importers.safe_pickle import safe_load
 
+FORMAT = "gmr"
+SUFFIXES = (".pkl", ".pickle")
+
+
+def sniff(path: Path, head: bytes) -> bool:
+    return head[:1] == b"\x80"  # a pickle's PROTO opcode
+
 
 def read(path: Path, fps: float | None) -> Raw:
     data = safe_load(path)

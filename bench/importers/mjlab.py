@@ -15,11 +15,20 @@ import numpy as np
 
 from bench.errors import BadInput
 from bench.importers.mapping import Raw, check_finite, check_fps
+from bench.importers.npzfile import is_archive, read_npz
 
+FORMAT = "mjlab"
+SUFFIXES: tuple[str, ...] = ()  # an .npz: told from ours by its keys
+NPZ = "an mjlab one (fps, joint_pos)"
 KEYS = ("fps", "joint_pos")
 
 
-def read(path: Path, fps: float | None, raw: dict[str, np.ndarray]) -> Raw:
+def sniff(path: Path, head: bytes) -> bool:
+    return is_archive(path, head) and "joint_pos" in read_npz(path)
+
+
+def read(path: Path, fps: float | None) -> Raw:
+    raw = read_npz(path)
     if "joint_pos" not in raw or (fps is None and "fps" not in raw):
         missing = [k for k in KEYS if k not in raw]
         raise BadInput(f"not an mjlab motion: no {', '.join(missing)}", path)

@@ -7,7 +7,16 @@ from pathlib import Path
 
 from bench.errors import BadInput
 from bench.importers.mapping import Raw
+from bench.importers.npzfile import is_archive, read_npz
 from bench.motion import load_motion
+
+FORMAT = "npz"
+SUFFIXES: tuple[str, ...] = ()  # an .npz: told from mjlab's by its keys
+NPZ = "a mimicbench motion (times, joint_names, q)"
+
+
+def sniff(path: Path, head: bytes) -> bool:
+    return is_archive(path, head) and {"times", "joint_names", "q"} <= set(read_npz(path))
 
 
 def read(path: Path, fps: float | None) -> Raw:
