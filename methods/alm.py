@@ -30,10 +30,12 @@ from typing import Literal, NamedTuple
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_solve_banded, cholesky_banded
+from threadpoolctl import threadpool_limits
 
 from bench import bspline
 from bench.errors import BadInput
 from bench.motion import Motion
+from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
 from methods import MethodResult
@@ -75,12 +77,6 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
-
-
-class _Sampling(NamedTuple):
-    frames: bspline.Basis
-    cons: bspline.Basis
-    reg: bspline.Basis
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -521,26 +517,14 @@ def _static_over(problem: Problem, poses: np.ndarray) -> np.ndarray:
 
 
 def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
-    try:
-        from bench.plancheck import check_plan  # the independent check (issue 4)
-    except ImportError:
-        check_plan = None
-    if check_plan is not None:
-        pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
-        res = {
-            "checker": "bench.plancheck.check_plan",
-            "max_torque_ratio": float(pc.max_torque_ratio),
-            "max_velocity_ratio": float(pc.max_velocity_ratio),
-            "max_position_violation_rad": float(pc.max_position_violation_rad),
-        }
-    else:
-        chk = dense_check(problem.model, problem.limits, motion.spline, motion.t_end, rate_hz)
-        res = {
-            "checker": "methods.alm.dense_check (bench.plancheck not available)",
-            "max_torque_ratio": float(chk.tau_ratio.max()),
-            "max_velocity_ratio": float(chk.qd_ratio.max()),
-            "max_position_violation_rad": float(chk.q_violation.max()),
-        }
+    """The independent check (bench.plancheck, issue 4) on the solved motion, not the solver's own."""
+    pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
+    res = {
+        "checker": "bench.plancheck.check_plan",
+        "max_torque_ratio": float(pc.max_torque_ratio),
+        "max_velocity_ratio": float(pc.max_velocity_ratio),
+        "max_position_violation_rad": float(pc.max_position_violation_rad),
+    }
     res["passed"] = bool(
         res["max_torque_ratio"] <= CERTIFY_TOL
         and res["max_velocity_ratio"] <= CERTIFY_TOL
@@ -558,10 +542,6 @@ def lead_time(q_from: np.ndarray, q_to: np.ndarray, qd_max: np.ndarray, minimum:
 def retarget(problem: Problem, config: Config) -> MethodResult:
     """Solve problem (12) for `problem`; one BLAS thread (the band solves are small, threads only
     contend with the runner's other workers)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: without it BLAS keeps its own thread count
-        return _retarget(problem, config)
     with threadpool_limits(limits=1, user_api="blas"):
         return _retarget(problem, config)
 

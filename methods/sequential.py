@@ -523,173 +523,227 @@ def chunks(space: SplineBasis, a: int, b: int, size: int, overlap: int) -> list[
     return out
 
 
-def _torque_window(
-    ctx: _Context, coefs: np.ndarray, a: int, b: int, grid_end: float | None = None
-) -> tuple[np.ndarray, WindowResult]:
+_SOLVED = ("solved", "almost_solved")
+
+
+class _Point(NamedTuple):
+    """An SQP iterate and its torque on the window's grid."""
+
+    coefs: np.ndarray
+    signed: np.ndarray  # tau/tau+ (signed) on the window's grid
+    peaks: np.ndarray  # local maxima of |signed| per joint
+    excess: float  # sum of |signed| over the bound
+    peak: float  # max |signed|
+
+
+class _Window:
     """The torque SQP with only the correction coefficients [a, b) of every joint free: the frames,
     grid points, end conditions and position rows that those coefficients move, nothing else
     (grid points from `grid_end` on excepted: a later chunk, free to move them all, takes those)."""
-    problem, basis, space, tgt, config = ctx.problem, ctx.basis, ctx.space, ctx.tgt, ctx.config
-    model, lim = problem.model, problem.limits
-    J, k = coefs.shape[1], space.degree
-    nw = b - a
-    nx = nw * J
-    t_lo, t_hi = float(space.knots[a]), float(space.knots[b + k])  # where these coefficients act
-    g_in = (ctx.grid >= t_lo) & (ctx.grid <= t_hi)
-    if grid_end is not None:
-        g_in &= ctx.grid < grid_end
-    grid, at_bp = ctx.grid[g_in], ctx.at_bp[g_in]
-    f_in = (tgt.times >= t_lo) & (tgt.times <= t_hi)
-    local = Target(tgt.times[f_in], tgt.q[f_in], tgt.qdd[f_in], tgt.weight, tgt.B0[f_in], tgt.B2[f_in])
-    S0 = space.design(local.times, 0)[:, a:b]
-    S2 = space.design(local.times, 2)[:, a:b]
-    H = sp.csc_matrix(2.0 * (S0.T @ S0 + local.weight * (S2.T @ S2)))
-    ends = []  # (space row restricted to the window, basis row, target value per joint)
-    if config.rest_ends:
-        zeros = np.zeros(J)
-        for t, q_end in ((basis.t_start, problem.q_start), (basis.t_end, problem.q_end)):
-            for nu, value in enumerate((q_end, zeros, zeros)):
-                row = space.design([t], nu)[:, a:b]
-                if row.nnz:
-                    ends.append((row, basis.design([t], nu), np.asarray(value, dtype=float)))
-    pos_w = ctx.pos_times[(ctx.pos_times >= t_lo) & (ctx.pos_times <= t_hi)]
-    kron_pos = None
-    if config.keep_position_limits and len(pos_w):
-        kron_pos = sp.kron(sp.identity(J), space.design(pos_w, 0)[:, a:b])
-        pos_B = basis.design(pos_w, 0)
 
-    def assess(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """tau/tau+ on the window's grid (signed), the local peaks of its size, the excess, the max."""
-        spline = basis.spline(c)
-        signed = torques(model, spline(grid), spline(grid, nu=1), spline(grid, nu=2)) / lim.tau_max
+    def __init__(self, ctx: _Context, n_joints: int, a: int, b: int, grid_end: float | None) -> None:
+        problem, basis, space, tgt, config = ctx.problem, ctx.basis, ctx.space, ctx.tgt, ctx.config
+        self.ctx, self.a, self.b, self.J = ctx, a, b, n_joints
+        self.nw = b - a
+        self.nx = self.nw * n_joints
+        t_lo, t_hi = float(space.knots[a]), float(space.knots[b + space.degree])  # where these coefficients act
+        g_in = (ctx.grid >= t_lo) & (ctx.grid <= t_hi)
+        if grid_end is not None:
+            g_in &= ctx.grid < grid_end
+        self.grid, self.at_bp = ctx.grid[g_in], ctx.at_bp[g_in]
+        f_in = (tgt.times >= t_lo) & (tgt.times <= t_hi)
+        self.local = Target(tgt.times[f_in], tgt.q[f_in], tgt.qdd[f_in], tgt.weight, tgt.B0[f_in], tgt.B2[f_in])
+        self.S0 = space.design(self.local.times, 0)[:, a:b]
+        self.S2 = space.design(self.local.times, 2)[:, a:b]
+        self.H = sp.csc_matrix(2.0 * (self.S0.T @ self.S0 + self.local.weight * (self.S2.T @ self.S2)))
+        self.eye = sp.identity(self.nw, format="csc")
+        self.ends = []  # (space row restricted to the window, basis row, target value per joint)
+        if config.rest_ends:
+            zeros = np.zeros(n_joints)
+            for t, q_end in ((basis.t_start, problem.q_start), (basis.t_end, problem.q_end)):
+                for nu, value in enumerate((q_end, zeros, zeros)):
+                    row = space.design([t], nu)[:, a:b]
+                    if row.nnz:
+                        self.ends.append((row, basis.design([t], nu), np.asarray(value, dtype=float)))
+        self.pos_w = ctx.pos_times[(ctx.pos_times >= t_lo) & (ctx.pos_times <= t_hi)]
+        self.kron_pos = self.pos_B = None
+        if config.keep_position_limits and len(self.pos_w):
+            self.kron_pos = sp.kron(sp.identity(n_joints), space.design(self.pos_w, 0)[:, a:b])
+            self.pos_B = basis.design(self.pos_w, 0)
+
+    def assess(self, c: np.ndarray) -> _Point:
+        spline = self.ctx.basis.spline(c)
+        model, tau_max = self.ctx.problem.model, self.ctx.problem.limits.tau_max
+        signed = torques(model, spline(self.grid), spline(self.grid, nu=1), spline(self.grid, nu=2)) / tau_max
         ratio = np.abs(signed)
         padded = np.pad(ratio, ((1, 1), (0, 0)), constant_values=-1.0)
         peaks = (ratio >= padded[:-2]) & (ratio >= padded[2:])
-        return signed, peaks, _excess(ratio, ctx.bound), float(ratio.max())
+        return _Point(c, signed, peaks, _excess(ratio, self.ctx.bound), float(ratio.max()))
 
-    def to_basis(x: np.ndarray) -> np.ndarray:
-        step = np.zeros((space.n_coef, J))
-        step[a:b] = x.reshape(J, nw).T
+    def merit(self, point: _Point, price: float) -> float:
+        """The l1 merit: objective + price x excess over the bound."""
+        return objective(self.ctx.basis, point.coefs, self.local) + price * point.excess
+
+    def to_basis(self, x: np.ndarray) -> np.ndarray:
+        space, basis = self.ctx.space, self.ctx.basis
+        step = np.zeros((space.n_coef, self.J))
+        step[self.a : self.b] = x.reshape(self.J, self.nw).T
         return step if space is basis else basis.refit(space, step)
 
-    rho, lam = config.slack_weight, config.damping
-    signed, peaks, excess, peak = assess(coefs)
-    merit = objective(basis, coefs, local) + rho * excess
-    ever = np.zeros((len(grid), J), dtype=bool)  # peaks once over the bound stay rows
-    eye = sp.identity(nw, format="csc")
+    def rows(self, point: _Point, ever: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(grid index, joint) of the torque rows: every peak once over the bound, anything near
+        it, and breakpoints or peaks that are active."""
+        config, ratio = self.ctx.config, np.abs(point.signed)
+        active = (self.at_bp[:, None] | point.peaks) & (ratio >= config.active_fraction)
+        return np.nonzero(ever | (ratio >= config.near_fraction) | active)
+
+    def linearise(self, coefs: np.ndarray, g_idx: np.ndarray, j_idx: np.ndarray) -> Linear:
+        ctx = self.ctx
+        tau_max = ctx.problem.limits.tau_max
+        return linearise(
+            ctx.problem.model, ctx.basis, coefs, ctx.space, self.grid[g_idx], j_idx, tau_max, window=(self.a, self.b)
+        )
+
+    def qp(self, coefs: np.ndarray, lin: Linear, damping: float, price: float) -> _TorqueQP:
+        """The QP of one step: unknowns [x (correction, joint-major), s (slacks >= 0), y]."""
+        lim, J = self.ctx.problem.limits, self.J
+        r0 = self.local.B0 @ coefs - self.local.q
+        r2 = self.local.B2 @ coefs - self.local.qdd
+        g = 2.0 * (self.S0.T @ r0 + self.local.weight * (self.S2.T @ r2))
+        # Levenberg-Marquardt in the objective's own metric (its acceleration term dominates, as
+        # torque's sensitivity does), plus a whisker of identity for definiteness
+        damped = (1.0 + damping) * self.H + 2e-6 * damping * self.eye
+        fixed_lo, fixed_hi = [], []
+        if self.kron_pos is not None:
+            qpos = (self.pos_B @ coefs).T.ravel()
+            fixed_lo.append(np.repeat(lim.q_min, len(self.pos_w)) - qpos)
+            fixed_hi.append(np.repeat(lim.q_max, len(self.pos_w)) - qpos)
+        E_all = e_all = None
+        if self.ends:
+            E = sp.vstack([row for row, _, _ in self.ends], format="csr")
+            E_all = sp.kron(sp.identity(J), E)
+            e_all = np.stack([value - (full @ coefs)[0] for _, full, value in self.ends]).T.ravel()
+        H = sp.kron(sp.identity(J), damped)
+        args = (E_all, e_all, self.kron_pos, fixed_lo, fixed_hi, price, self.ctx.bound)
+        return _TorqueQP.build(H, np.asarray(g).T.ravel(), lin.G, *args)
+
+
+class _Step(NamedTuple):
+    point: _Point  # the trial (or its second-order correction, when that one was accepted)
+    merit: float
+    accepted: bool
+    how: str
+    qp_time_s: float  # of the second-order correction's QP
+
+
+def _try_step(
+    w: _Window, qp: _TorqueQP, lin: Linear, rows: tuple, x: np.ndarray, trial_coefs: np.ndarray, args: tuple
+) -> _Step:
+    """The full step to `trial_coefs` (the current point plus `x`), else its second-order
+    correction (Nocedal & Wright 18.3), accepted when the merit falls to `enough` (args: the
+    current point, the excess's price, `enough` = the merit less a tenth of the predicted decrease)."""
+    at, price, enough = args
+    trial = w.assess(trial_coefs)
+    merit = w.merit(trial, price)
+    if merit <= enough:
+        return _Step(trial, merit, True, "step", 0.0)
+    # model the rows by their values at the trial point, keeping the Jacobian, to undo the
+    # curvature the full step ran into
+    g_idx, j_idx = rows
+    soc = qp.solve(trial.signed[g_idx, j_idx] - lin.G @ x)
+    if soc.status in _SOLVED:
+        second = w.assess(at.coefs + w.to_basis(soc.x[: w.nx]))
+        merit2 = w.merit(second, price)
+        if merit2 <= enough:
+            return _Step(second, merit2, True, "second-order correction", soc.solve_time_s)
+    return _Step(trial, merit, False, "step", soc.solve_time_s)
+
+
+def _torque_window(
+    ctx: _Context, coefs: np.ndarray, a: int, b: int, grid_end: float | None = None
+) -> tuple[np.ndarray, WindowResult]:
+    """The torque SQP on one window (see `_Window`), from `coefs`."""
+    config = ctx.config
+    w = _Window(ctx, coefs.shape[1], a, b, grid_end)
+    price, damping = config.slack_weight, config.damping  # the excess's price; the LM damping
+    at = w.assess(coefs)
+    merit = w.merit(at, price)
+    ever = np.zeros((len(w.grid), w.J), dtype=bool)  # peaks once over the bound stay rows
     iterations, converged, message, max_rows, qp_time = 0, False, "", 0, 0.0
     while iterations < config.max_iterations:
         iterations += 1
-        ratio = np.abs(signed)
-        ever |= peaks & (ratio > ctx.bound)
-        rows = ever | (ratio >= config.near_fraction) | ((at_bp[:, None] | peaks) & (ratio >= config.active_fraction))
-        g_idx, j_idx = np.nonzero(rows)
-        lin = linearise(model, basis, coefs, space, grid[g_idx], j_idx, lim.tau_max, window=(a, b))
-        R = len(g_idx)
-        max_rows = max(max_rows, R)
-        # unknowns: [x (correction, joint-major), s (R slacks >= 0)]
-        r0 = local.B0 @ coefs - local.q
-        r2 = local.B2 @ coefs - local.qdd
-        g = 2.0 * (S0.T @ r0 + local.weight * (S2.T @ r2))
-        # Levenberg-Marquardt in the objective's own metric (its acceleration term dominates, as
-        # torque's sensitivity does), plus a whisker of identity for definiteness
-        damped = (1.0 + lam) * H + 2e-6 * lam * eye
-        fixed_lo, fixed_hi = [], []
-        if kron_pos is not None:
-            qpos = (pos_B @ coefs).T.ravel()
-            fixed_lo.append(np.repeat(lim.q_min, len(pos_w)) - qpos)
-            fixed_hi.append(np.repeat(lim.q_max, len(pos_w)) - qpos)
-        E_all = e_all = None
-        if ends:
-            E = sp.vstack([row for row, _, _ in ends], format="csr")
-            E_all = sp.kron(sp.identity(J), E)
-            e_all = np.stack([value - (full @ coefs)[0] for _, full, value in ends]).T.ravel()
-        qp = _TorqueQP.build(
-            sp.kron(sp.identity(J), damped),
-            np.asarray(g).T.ravel(),
-            lin.G,
-            E_all,
-            e_all,
-            kron_pos,
-            fixed_lo,
-            fixed_hi,
-            rho,
-            ctx.bound,
-        )
+        ever |= at.peaks & (np.abs(at.signed) > ctx.bound)
+        g_idx, j_idx = w.rows(at, ever)
+        lin = w.linearise(at.coefs, g_idx, j_idx)
+        max_rows = max(max_rows, len(g_idx))
+        qp = w.qp(at.coefs, lin, damping, price)
         sol = qp.solve(lin.ratio)
         qp_time += sol.solve_time_s
-        if sol.status not in ("solved", "almost_solved"):
-            lam *= 10.0
+        if sol.status not in _SOLVED:
+            damping *= 10.0
             message = f"torque QP {sol.status}"
-            if lam > 1e6:
+            if damping > 1e6:
                 break
             continue
         message = ""
-        x = sol.x[:nx]
-        trial = coefs + to_basis(x)
+        x = sol.x[: w.nx]
         # every grid point over the bound is a row, so the model's excess is the merit's
-        predicted = merit - (objective(basis, trial, local) + rho * _excess(lin.ratio + lin.G @ x, ctx.bound))
+        trial = at.coefs + w.to_basis(x)
+        predicted = merit - (objective(ctx.basis, trial, w.local) + price * _excess(lin.ratio + lin.G @ x, ctx.bound))
         # a tiny step that removes excess is not negligible (torque can be that sensitive)
-        tiny = float(np.max(np.abs(x))) < config.step_tol and peak <= ctx.feasible
+        tiny = float(np.max(np.abs(x))) < config.step_tol and at.peak <= ctx.feasible
         negligible = predicted <= config.objective_tol * merit or tiny
-        if negligible and peak <= ctx.feasible:  # within the limit, and no step would gain much: done
+        if negligible and at.peak <= ctx.feasible:  # within the limit, and no step would gain much: done
             converged = True
             break
-        if negligible and (lam <= 0.1 or config.raise_price_damped):  # stationary with excess left
-            if rho >= 1e6:
-                message = f"the excess stays at a stationary point (peak ratio {peak:.3f})"
+        if negligible and (damping <= 0.1 or config.raise_price_damped):  # stationary with excess left
+            if price >= 1e6:
+                message = f"the excess stays at a stationary point (peak ratio {at.peak:.3f})"
                 break
-            rho *= 10.0  # too cheap an excess: price it higher and go on
-            lam = max(config.damping, lam / 100.0)
-            merit = objective(basis, coefs, local) + rho * excess
+            price *= 10.0  # too cheap an excess: price it higher and go on
+            damping = max(config.damping, damping / 100.0)
+            merit = w.merit(at, price)
             continue
-        t_signed, t_peaks, t_excess, t_peak = assess(trial)
-        trial_merit = objective(basis, trial, local) + rho * t_excess
-        accept = trial_merit <= merit - 0.1 * predicted
-        how = "step"
-        if not accept:
-            # second-order correction (Nocedal & Wright 18.3): model the rows by their values at the
-            # trial point, keeping the Jacobian, to undo the curvature the full step ran into
-            soc = qp.solve(t_signed[g_idx, j_idx] - lin.G @ x)
-            qp_time += soc.solve_time_s
-            if soc.status in ("solved", "almost_solved"):
-                trial2 = coefs + to_basis(soc.x[:nx])
-                s_signed, s_peaks, s_excess, s_peak = assess(trial2)
-                merit2 = objective(basis, trial2, local) + rho * s_excess
-                if merit2 <= merit - 0.1 * predicted:
-                    accept, how = True, "second-order correction"
-                    trial, trial_merit = trial2, merit2
-                    t_signed, t_peaks, t_excess, t_peak = s_signed, s_peaks, s_excess, s_peak
+        step = _try_step(w, qp, lin, (g_idx, j_idx), x, trial, (at, price, merit - 0.1 * predicted))
+        qp_time += step.qp_time_s
         if _DEBUG:
-            model_err = float(np.max(np.abs(t_signed[g_idx, j_idx] - lin.ratio - lin.G @ x), initial=0.0))
-            off_rows = np.abs(t_signed).copy()
-            off_rows[g_idx, j_idx] = 0.0
-            print(
-                f"  model error {model_err:.2e}, max off rows {off_rows.max():.4f}, "
-                f"model peak {np.max(np.abs(lin.ratio + lin.G @ x), initial=0.0):.4f}",
-                file=sys.stderr,
-            )
-            print(
-                f"  torque [{a}, {b}) it {iterations}: rows {R}, damping {lam:.0e}, rho {rho:.0e}, merit "
-                f"{merit:.6g} -> {trial_merit:.6g} (predicted -{predicted:.3g}), peak {t_peak:.4f}, |x| "
-                f"{np.max(np.abs(x)):.1e}, QP {sol.iterations} it {sol.solve_time_s:.2f} s, "
-                f"{how + ' accepted' if accept else 'rejected'}",
-                file=sys.stderr,
-            )
-        if accept:
-            coefs, merit, signed, peaks, excess, peak = trial, trial_merit, t_signed, t_peaks, t_excess, t_peak
-            lam = max(lam / 10.0, 1e-2)
+            _debug_step(w, lin, (g_idx, j_idx), x, step, (iterations, damping, price, merit, predicted, sol))
+        if step.accepted:
+            at, merit = step.point, step.merit
+            damping = max(damping / 10.0, 1e-2)
         else:
             # the points the rejected step pushed over the bound are rows from now on: a peak that
             # moved to a neighbouring grid point cannot be missed twice
-            ever |= np.abs(t_signed) > ctx.bound
-            lam *= 10.0
-            if lam > 1e6:
-                message = f"no step lowers the merit function any more (peak ratio {peak:.3f})"
+            ever |= np.abs(step.point.signed) > ctx.bound
+            damping *= 10.0
+            if damping > 1e6:
+                message = f"no step lowers the merit function any more (peak ratio {at.peak:.3f})"
                 break
     if not converged and not message:
-        message = f"torque SQP stopped after {iterations} iterations (peak ratio {peak:.3f})"
-    return coefs, WindowResult(converged, iterations, max_rows, qp_time, peak, message)
+        message = f"torque SQP stopped after {iterations} iterations (peak ratio {at.peak:.3f})"
+    return at.coefs, WindowResult(converged, iterations, max_rows, qp_time, at.peak, message)
+
+
+def _debug_step(w: _Window, lin: Linear, rows: tuple, x: np.ndarray, step: _Step, state: tuple) -> None:
+    """Two lines per SQP step on stderr (MIMICBENCH_SEQUENTIAL_DEBUG=1)."""
+    iterations, damping, price, merit, predicted, sol = state
+    g_idx, j_idx = rows
+    t_signed = step.point.signed
+    model_err = float(np.max(np.abs(t_signed[g_idx, j_idx] - lin.ratio - lin.G @ x), initial=0.0))
+    off_rows = np.abs(t_signed).copy()
+    off_rows[g_idx, j_idx] = 0.0
+    print(
+        f"  model error {model_err:.2e}, max off rows {off_rows.max():.4f}, "
+        f"model peak {np.max(np.abs(lin.ratio + lin.G @ x), initial=0.0):.4f}",
+        file=sys.stderr,
+    )
+    print(
+        f"  torque [{w.a}, {w.b}) it {iterations}: rows {len(g_idx)}, damping {damping:.0e}, price {price:.0e}, "
+        f"merit {merit:.6g} -> {step.merit:.6g} (predicted -{predicted:.3g}), peak {step.point.peak:.4f}, |x| "
+        f"{np.max(np.abs(x)):.1e}, QP {sol.iterations} it {sol.solve_time_s:.2f} s, "
+        f"{step.how + ' accepted' if step.accepted else 'rejected'}",
+        file=sys.stderr,
+    )
 
 
 def limit_torque(

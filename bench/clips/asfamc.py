@@ -96,103 +96,142 @@ def _is_number(token: str) -> bool:
     return True
 
 
+_SECTIONS = ("version", "name", "units", "documentation", "root", "bonedata", "hierarchy", "skin")
+
+
 def read_asf(path: str | Path) -> AsfSkeleton:
     path = Path(path)
     lines = read_text(path).splitlines()
-    first = next(((n, ln.strip()) for n, ln in enumerate(lines, 1) if ln.strip() and not ln.startswith("#")), None)
-    if first is None or not first[1].startswith(":"):
-        n = first[0] if first else 1
-        raise BadInput("not an ASF skeleton file (expected ':version', ':units', ':root', ...)", path, n)
+    _check_first_line(lines, path)
+    parse = _AsfSections(path)
+    handlers = {"units": parse.units, "root": parse.root, "bonedata": parse.bone, "hierarchy": parse.hierarchy}
     section = ""
-    length_unit: float | None = None
-    degrees = True
-    root_order: tuple[str, ...] = ("TX", "TY", "TZ", "RX", "RY", "RZ")
-    root_axis_order = "XYZ"
-    root_position = np.zeros(3)
-    root_orientation = np.zeros(3)
-    bones: dict[str, AsfBone] = {}
-    hierarchy: list[tuple[str, list[str], int]] = []
-    current: dict | None = None
-    in_limits = False
     for n, raw in enumerate(lines, 1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
         tokens = line.split()
-        key = tokens[0]
-        if key.startswith(":"):
-            section = key[1:].lower()
-            if section not in ("version", "name", "units", "documentation", "root", "bonedata", "hierarchy", "skin"):
-                raise BadInput(f"unknown ASF section {key!r}", path, n)
-            continue
-        if section == "units":
-            if key == "length":
-                length_unit = float(_floats(tokens[1:], 1, "units length", path, n)[0])
-                if length_unit <= 0:
-                    raise BadInput("units length must be positive", path, n)
-            elif key == "angle":
-                degrees = tokens[1:2] != ["rad"]
-        elif section == "root":
-            if key == "order":
-                root_order = tuple(t.upper() for t in tokens[1:])
-                if sorted(root_order) != ["RX", "RY", "RZ", "TX", "TY", "TZ"]:
-                    raise BadInput(f"root order must list TX TY TZ RX RY RZ, got {' '.join(tokens[1:])}", path, n)
-            elif key == "axis":
-                root_axis_order = tokens[1].upper() if len(tokens) > 1 else "XYZ"
-            elif key == "position":
-                root_position = _floats(tokens[1:], 3, "root position", path, n)
-            elif key == "orientation":
-                root_orientation = _floats(tokens[1:], 3, "root orientation", path, n)
-        elif section == "bonedata":
-            if key == "begin":
-                current = {"line": n, "dof": ()}
-                in_limits = False
-            elif key == "end":
-                if current is None:
-                    raise BadInput("'end' without 'begin'", path, n)
-                bone = _finish_bone(current, path)
-                if bone.name in bones or bone.name == "root":
-                    raise BadInput(f"duplicate bone name {bone.name!r}", path, current["line"])
-                bones[bone.name] = bone
-                current = None
-            elif current is None:
-                raise BadInput(f"{key!r} outside a begin/end bone block", path, n)
-            elif key == "id":
-                in_limits = False
-            elif key == "name":
+        if tokens[0].startswith(":"):
+            section = tokens[0][1:].lower()
+            if section not in _SECTIONS:
+                raise BadInput(f"unknown ASF section {tokens[0]!r}", path, n)
+        elif section in handlers:
+            handlers[section](tokens[0], tokens, n)
+    parse.check_complete(len(lines))
+    order, parents = _joint_tree(parse.bones, parse.edges, path, len(lines))
+    return AsfSkeleton(
+        path, parse.length_unit, parse.degrees, parse.root_order, parse.root_axis_order, parse.root_position,
+        parse.root_orientation, parse.bones, tuple(order), tuple(parents),
+    )  # fmt: skip
+
+
+def _check_first_line(lines: list[str], path: Path) -> None:
+    first = next(((n, ln.strip()) for n, ln in enumerate(lines, 1) if ln.strip() and not ln.startswith("#")), None)
+    if first is None or not first[1].startswith(":"):
+        n = first[0] if first else 1
+        raise BadInput("not an ASF skeleton file (expected ':version', ':units', ':root', ...)", path, n)
+
+
+class _AsfSections:
+    """What read_asf collects from the sections that carry data, one method a section; each takes
+    a line's first token (`key`), all its tokens and its line number."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.length_unit: float | None = None
+        self.degrees = True
+        self.root_order: tuple[str, ...] = ("TX", "TY", "TZ", "RX", "RY", "RZ")
+        self.root_axis_order = "XYZ"
+        self.root_position = np.zeros(3)
+        self.root_orientation = np.zeros(3)
+        self.bones: dict[str, AsfBone] = {}
+        self.edges: list[tuple[str, list[str], int]] = []  # :hierarchy lines: parent, children, line
+        self.current: dict | None = None  # the open begin/end bone block
+        self.in_limits = False
+
+    def units(self, key: str, tokens: list[str], n: int) -> None:
+        if key == "length":
+            self.length_unit = float(_floats(tokens[1:], 1, "units length", self.path, n)[0])
+            if self.length_unit <= 0:
+                raise BadInput("units length must be positive", self.path, n)
+        elif key == "angle":
+            self.degrees = tokens[1:2] != ["rad"]
+
+    def root(self, key: str, tokens: list[str], n: int) -> None:
+        if key == "order":
+            self.root_order = tuple(t.upper() for t in tokens[1:])
+            if sorted(self.root_order) != ["RX", "RY", "RZ", "TX", "TY", "TZ"]:
+                raise BadInput(f"root order must list TX TY TZ RX RY RZ, got {' '.join(tokens[1:])}", self.path, n)
+        elif key == "axis":
+            self.root_axis_order = tokens[1].upper() if len(tokens) > 1 else "XYZ"
+        elif key == "position":
+            self.root_position = _floats(tokens[1:], 3, "root position", self.path, n)
+        elif key == "orientation":
+            self.root_orientation = _floats(tokens[1:], 3, "root orientation", self.path, n)
+
+    def bone(self, key: str, tokens: list[str], n: int) -> None:
+        if key == "begin":
+            self.current = {"line": n, "dof": ()}
+            self.in_limits = False
+        elif key == "end":
+            self._end_bone(n)
+        elif self.current is None:
+            raise BadInput(f"{key!r} outside a begin/end bone block", self.path, n)
+        else:
+            self._bone_field(self.current, key, tokens, n)
+
+    def _end_bone(self, n: int) -> None:
+        if self.current is None:
+            raise BadInput("'end' without 'begin'", self.path, n)
+        bone = _finish_bone(self.current, self.path)
+        if bone.name in self.bones or bone.name == "root":
+            raise BadInput(f"duplicate bone name {bone.name!r}", self.path, self.current["line"])
+        self.bones[bone.name] = bone
+        self.current = None
+
+    def _bone_field(self, current: dict, key: str, tokens: list[str], n: int) -> None:
+        path = self.path
+        if key in ("id", "name"):
+            self.in_limits = False
+            if key == "name":
                 current["name"] = tokens[1] if len(tokens) > 1 else ""
-                in_limits = False
-            elif key == "direction":
-                current["direction"] = _floats(tokens[1:], 3, "direction", path, n)
-            elif key == "length":
-                current["length"] = float(_floats(tokens[1:], 1, "length", path, n)[0])
-            elif key == "axis":
-                current["axis"] = _floats(tokens[1:], 3, "axis", path, n)
-                current["axis_order"] = tokens[4].upper() if len(tokens) > 4 else "XYZ"
-            elif key == "dof":
-                dof = tuple(t.lower() for t in tokens[1:])
-                unknown = [d for d in dof if d not in _ROT]
-                if unknown:
-                    raise BadInput(f"unsupported dof {unknown[0]!r} (only rx ry rz on bones)", path, n)
-                current["dof"] = dof
-            elif key == "limits":
-                in_limits = True
-            elif in_limits and key.startswith("(") or key in ("bodymass", "cofmass"):
-                pass
-            else:
-                raise BadInput(f"unexpected {key[:40]!r} in a bone block", path, n)
-        elif section == "hierarchy":
-            if key in ("begin", "end"):
-                continue
-            hierarchy.append((key, tokens[1:], n))
-    if current is not None:
-        raise BadInput("bone block without 'end' (truncated file?)", path, current["line"])
-    if not bones:
-        raise BadInput("no :bonedata bones", path, len(lines))
-    if not hierarchy:
-        raise BadInput("no :hierarchy", path, len(lines))
+        elif key == "direction":
+            current["direction"] = _floats(tokens[1:], 3, "direction", path, n)
+        elif key == "length":
+            current["length"] = float(_floats(tokens[1:], 1, "length", path, n)[0])
+        elif key == "axis":
+            current["axis"] = _floats(tokens[1:], 3, "axis", path, n)
+            current["axis_order"] = tokens[4].upper() if len(tokens) > 4 else "XYZ"
+        elif key == "dof":
+            dof = tuple(t.lower() for t in tokens[1:])
+            unknown = [d for d in dof if d not in _ROT]
+            if unknown:
+                raise BadInput(f"unsupported dof {unknown[0]!r} (only rx ry rz on bones)", path, n)
+            current["dof"] = dof
+        elif key == "limits":
+            self.in_limits = True
+        elif not (self.in_limits and key.startswith("(") or key in ("bodymass", "cofmass")):
+            raise BadInput(f"unexpected {key[:40]!r} in a bone block", path, n)
+
+    def hierarchy(self, key: str, tokens: list[str], n: int) -> None:
+        if key not in ("begin", "end"):
+            self.edges.append((key, tokens[1:], n))
+
+    def check_complete(self, n_lines: int) -> None:
+        if self.current is not None:
+            raise BadInput("bone block without 'end' (truncated file?)", self.path, self.current["line"])
+        if not self.bones:
+            raise BadInput("no :bonedata bones", self.path, n_lines)
+        if not self.edges:
+            raise BadInput("no :hierarchy", self.path, n_lines)
+
+
+def _joint_tree(
+    bones: dict[str, AsfBone], edges: list[tuple[str, list[str], int]], path: Path, n_lines: int
+) -> tuple[list[str], list[int]]:
+    """ "root" then every bone breadth-first from it, and each one's parent index."""
     children: dict[str, list[str]] = {}
-    for parent, kids, n in hierarchy:
+    for parent, kids, n in edges:
         for name in [parent, *kids]:
             if name != "root" and name not in bones:
                 raise BadInput(f"the hierarchy names an unknown bone {name!r}", path, n)
@@ -204,7 +243,7 @@ def read_asf(path: str | Path) -> AsfSkeleton:
         name, index = stack.pop(0)
         for kid in children.get(name, []):
             if kid in seen:
-                raise BadInput(f"bone {kid!r} appears twice in the hierarchy", path, len(lines))
+                raise BadInput(f"bone {kid!r} appears twice in the hierarchy", path, n_lines)
             seen.add(kid)
             order.append(kid)
             parents.append(index)
@@ -213,10 +252,7 @@ def read_asf(path: str | Path) -> AsfSkeleton:
     if orphans:
         where = bones[orphans[0]].line
         raise BadInput(f"bones not reached from root in the :hierarchy: {', '.join(orphans)}", path, where)
-    return AsfSkeleton(
-        path, length_unit, degrees, root_order, root_axis_order, root_position, root_orientation,
-        bones, tuple(order), tuple(parents),
-    )  # fmt: skip
+    return order, parents
 
 
 def _finish_bone(block: dict, path: Path) -> AsfBone:

@@ -153,13 +153,3 @@ def _basis(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     s = secondary - (secondary @ p) * p
     s = s / np.linalg.norm(s)
     return np.column_stack([p, s, np.cross(p, s)])
-
-
-def relative_rotations(frames: dict[str, np.ndarray], bones: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """{bone: F_parent^T F [T, 3, 3]}: each bone's anatomical rotation relative to its parent's."""
-    out = {}
-    for name in bones:
-        parent = BONE_BY_NAME[name].parent
-        F = frames[name]
-        out[name] = F if parent is None else np.einsum("tji,tjk->tik", frames[parent], F)
-    return out

@@ -106,11 +106,6 @@ def build(robot: Robot) -> tuple[mujoco.MjSpec, mujoco.MjModel, MjLayout]:
     return spec, model, _layout(robot, model, dropped)
 
 
-def build_spec(robot: Robot) -> mujoco.MjSpec:
-    """A fresh copy of the MjSpec `robot.mj_model()` is compiled from (same as `robot.mj_spec()`)."""
-    return robot.mj_spec()
-
-
 def _compile(spec: mujoco.MjSpec, robot: Robot) -> mujoco.MjModel:
     try:
         return spec.compile()

@@ -81,7 +81,3 @@ def reduce(model: pin.Model, keep: set[str], q_ref: np.ndarray) -> pin.Model:
     if not lock_ids:
         return pin.Model(model)
     return pin.buildReducedModel(model, lock_ids, q_ref)
-
-
-def joint_values(model: pin.Model, q: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
-    return np.array([q[model.joints[model.getJointId(n)].idx_q] for n in names])
