@@ -32,8 +32,6 @@ from scipy.linalg import solve_banded
 
 from bench.planzmp import WholeBody, hull_margin
 
-GRAVITY = 9.81
-
 
 class LegMotion(NamedTuple):
     """A balance plan sampled at the replay's rate: the pelvis translation and the leg joints."""
@@ -68,27 +66,37 @@ class BalancePlan(NamedTuple):
 
 
 def zmp_target(zmp: np.ndarray, hull: np.ndarray, margin_m: float) -> np.ndarray:
-    """Each ZMP [T, 2] moved towards the hull's centroid until `margin_m` inside (unchanged if it
-    is already); bisection along that ray, where the signed distance is monotone."""
+    """Each ZMP [T, 2] moved towards the hull's centroid c until `margin_m` inside (unchanged if it
+    is already). In closed form from the hull's half-planes n_i . x <= h_i (outward unit normals):
+    on the ray c + s r the room to edge i is h_i - n_i . c - s n_i . r, so the farthest point still
+    `margin_m` inside every edge is at s = min over the edges the ray faces (n_i . r > 0) of
+    (h_i - n_i . c - margin_m) / (n_i . r), within [0, 1] (0: even the centre is not that far in)."""
     centre = hull.mean(axis=0)
     zmp = np.asarray(zmp, dtype=float)
     out = zmp.copy()
     far = np.flatnonzero((hull_margin(zmp, hull) < margin_m) & np.all(np.isfinite(zmp), axis=1))
     if len(far):
-        lo, hi = np.zeros(len(far)), np.ones(len(far))  # fraction of the way from the centre
+        normals, offsets = _half_planes(hull)
+        room = offsets - normals @ centre - margin_m  # [K]
         ray = zmp[far] - centre
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            ok = hull_margin(centre + mid[:, None] * ray, hull) >= margin_m
-            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-        out[far] = centre + lo[:, None] * ray
+        facing = ray @ normals.T  # [F, K]
+        reach = np.where(facing > 0, room / np.where(facing > 0, facing, 1.0), np.inf).min(axis=1)
+        s = np.clip(reach, 0.0, 1.0) if room.min() >= 0 else np.zeros(len(far))
+        out[far] = centre + s[:, None] * ray
     return out
 
 
-def cart_table_correction(dp: np.ndarray, dt: float, height_m: float) -> np.ndarray:
+def _half_planes(hull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals [K, 2] and offsets [K] of a counter-clockwise polygon's edges."""
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    return normals, np.einsum("ij,ij->i", normals, hull)
+
+
+def cart_table_correction(dp: np.ndarray, dt: float, height_m: float, gravity: float) -> np.ndarray:
     """dc [T, n] with dc - (z/g) dc'' = dp and dc = 0 at both ends (central differences)."""
     T = len(dp)
-    a = height_m / GRAVITY / dt**2
+    a = height_m / gravity / dt**2
     ab = np.zeros((3, T))
     ab[0, 1:] = -a
     ab[1, :] = 1.0 + 2.0 * a
@@ -161,6 +169,7 @@ def cart_table(
     first = wb.zmp(q_up, qd_up, qdd_up)
     target = zmp_target(first, hull, margin_m)
     height = wb.com_height()
+    gravity = float(np.linalg.norm(wb.model.gravity.linear))  # the model's, as the ZMP's
     share = com_share(wb)
     offset = np.zeros((len(times), 3))
     zmp = first
@@ -169,7 +178,7 @@ def cart_table(
         dp = np.nan_to_num(target - zmp)  # no normal force (NaN ZMP): nothing to move
         norm = np.linalg.norm(dp, axis=1, keepdims=True)
         dp *= np.minimum(1.0, max_zmp_step_m / np.maximum(norm, 1e-12))  # a ZMP metres out: a bounded ask
-        raw += cart_table_correction(dp, dt, height) / share
+        raw += cart_table_correction(dp, dt, height, gravity) / share
         offset[:, :2] = max_shift_m * np.tanh(raw / max_shift_m)  # saturates smoothly
         q_legs = leg_ik(wb, offset)
         vel = np.gradient(offset, dt, axis=0)

@@ -73,17 +73,25 @@ def basis(knots: np.ndarray, times: np.ndarray, k: int = DEGREE) -> Basis:
         op = d if op is None else d @ op
         t = t[1:-1]
         mats.append(sp.csr_array(BSpline.design_matrix(times, t, k - nu) @ op))
-    m = n_intervals(knots, k)
-    span = np.clip(np.searchsorted(knots, times, side="right") - k - 1, 0, m - 1)
-    locals_ = []
-    for mat in mats:
-        coo = mat.tocoo()
-        loc = np.zeros((len(times), k + 1))
-        off = coo.col - span[coo.row]
-        keep = (off >= 0) & (off <= k)
-        np.add.at(loc, (coo.row[keep], off[keep]), coo.data[keep])
-        locals_.append(loc)
-    return Basis(times, span, *locals_, tuple(mats))
+    span = spans(knots, times, k)
+    return Basis(times, span, *(local_values(mat, span, k) for mat in mats), tuple(mats))
+
+
+def spans(knots: np.ndarray, times: np.ndarray, k: int = DEGREE) -> np.ndarray:
+    """The knot interval of each time = the first of the k + 1 coefficients whose basis functions
+    are non-zero there."""
+    return np.clip(np.searchsorted(knots, times, side="right") - k - 1, 0, n_intervals(knots, k) - 1)
+
+
+def local_values(design, span: np.ndarray, k: int = DEGREE) -> np.ndarray:
+    """The k + 1 non-zero entries of each row of a sparse design matrix [n, n_coef], in coefficient
+    order from `span` on: [n, k + 1] (the banded form the per-interval blocks are built from)."""
+    coo = sp.coo_array(design)
+    loc = np.zeros((coo.shape[0], k + 1))
+    off = coo.col - span[coo.row]
+    keep = (off >= 0) & (off <= k)
+    np.add.at(loc, (coo.row[keep], off[keep]), coo.data[keep])
+    return loc
 
 
 def derivative_coefficients(knots: np.ndarray, k: int = DEGREE) -> tuple[np.ndarray, np.ndarray]:

@@ -13,18 +13,13 @@ import numpy as np
 
 from bench.motion import Motion
 from bench.problem import Problem
-
-RIGHT_ELBOW = {"talos": "arm_right_4_joint", "g1": "right_elbow_joint"}
+from bench.robots import landmarks
 
 
 def right_elbow(joint_names: tuple[str, ...] | list[str], robot: str = "") -> str:
-    """The robot's right-elbow joint: the known name, else a name with right + elbow, else the
-    first joint."""
-    names = list(joint_names)
-    if RIGHT_ELBOW.get(robot) in names:
-        return RIGHT_ELBOW[robot]
-    hits = [n for n in names if "right" in n.lower() and "elbow" in n.lower()]
-    return hits[0] if hits else names[0]
+    """The robot's right-elbow joint (bench.robots.landmarks: from the robot's TOML, else a name
+    with right + elbow), else the first joint."""
+    return landmarks.right_elbow(joint_names, robot) or list(joint_names)[0]
 
 
 def fig2(problem: Problem, motion: Motion, path: str | Path, joint: str | None = None, title: str = "") -> Path:

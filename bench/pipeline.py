@@ -21,9 +21,10 @@ from bench.clips import load_clip
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
 from bench.motion import save_motion
-from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity, torques
+from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity
 from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
+from bench.rnea import torques
 from bench.robots import load_robot
 from methods import MethodResult
 

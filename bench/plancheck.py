@@ -12,9 +12,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from bench.checkgrid import check_grid
 from bench.ik import Keypoints
 from bench.motion import Motion
 from bench.problem import Limits, Problem
+from bench.rnea import torques
 
 
 class PlanCheck(NamedTuple):
@@ -44,20 +46,8 @@ class Fidelity(NamedTuple):
     keypoint_rmse_m: float  # RMS over frames and keypoints of |P(q(t_n)) - P_c[n]|
 
 
-def torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """RNEA inverse dynamics for every row: tau [T, nv]."""
-    data = model.createData()
-    q, qd, qdd = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd))
-    tau = np.empty((len(q), model.nv))
-    rnea = pin.rnea
-    for i in range(len(q)):
-        tau[i] = rnea(model, data, q[i], qd[i], qdd[i])
-    return tau
-
-
 def sample_times(motion: Motion, rate_hz: float = 1000.0) -> np.ndarray:
-    n = max(2, int(np.ceil(motion.duration_s * rate_hz)) + 1)
-    return np.linspace(motion.t_start, motion.t_end, n)
+    return check_grid(motion.t_start, motion.t_end, rate_hz)
 
 
 def check_plan(model: pin.Model, limits: Limits, motion: Motion, rate_hz: float = 1000.0) -> PlanCheck:

@@ -211,7 +211,6 @@ def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path
 
 
 BOXING_HINTS = ("cmu_02_05", "punch", "jab", "box")
-ELBOW = {"talos": "arm_right_4_joint"}  # robots whose elbow is not named *right*elbow*
 
 
 def _boxing_clip(table: pd.DataFrame, need: str = "motion_path") -> tuple[str, str] | None:
@@ -230,10 +229,9 @@ def _boxing_clip(table: pd.DataFrame, need: str = "motion_path") -> tuple[str, s
 
 
 def _elbow(joint_names: list[str], robot: str) -> str | None:
-    if robot in ELBOW and ELBOW[robot] in joint_names:
-        return ELBOW[robot]
-    hits = [j for j in joint_names if "right" in j and "elbow" in j]
-    return hits[0] if hits else None
+    from bench.robots.landmarks import right_elbow
+
+    return right_elbow(joint_names, robot)
 
 
 def plot_elbow_methods(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:

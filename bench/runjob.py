@@ -182,7 +182,7 @@ def _cell(value: Any) -> Any:
 
 def _save_motion(out: Path, job: Job, motion, model, reference_q) -> str:
     from bench.motion import save_motion
-    from bench.plancheck import torques
+    from bench.rnea import torques
 
     s = motion.sample(np.asarray(motion.frame_times, dtype=float))
     tau = torques(model, s.q, s.qd, s.qdd)

@@ -5,7 +5,7 @@ A suite is a TOML file, `bench/suites/<name>.toml` or any user file:
     description = "what this suite measures"
     clips = ["cmu_02_05", "mocap/*.bvh", "more_clips/"]   # ids, globs, files or folders; [] = search path
     subfolders = false                                    # true: also folders' asfamc/ (CMU AMC copies)
-    robots = ["talos", "g1"]
+    robots = ["talos", "g1"]                              # default: every robot in the robots folder
     timeout_s = 600                                       # per run; a run past it becomes a failed row
 
     [methods.kinematic]                                   # one table per method, its config overrides
@@ -78,7 +78,7 @@ class Suite:
     description: str = ""
     clips: tuple[str, ...] = ()  # as written: ids, globs, files, folders; () = the search path
     subfolders: bool = False  # also the asfamc/ sub-folders bench.clips.find_clips looks into
-    robots: tuple[str, ...] = ("talos", "g1")
+    robots: tuple[str, ...] = ()  # load_suite: every robot in the robots folder when the file names none
     methods: tuple[MethodEntry, ...] = ()
     external: tuple[ExternalEntry, ...] = ()
     replay: dict[str, Any] = field(default_factory=dict)
@@ -155,7 +155,7 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
         raise bad(f"unknown suite key {unknown[0]!r} (known: {', '.join(sorted(_TOP_KEYS))})", unknown[0])
     name = str(data.get("name") or (path.stem if path else "suite"))
     clips = _str_list(data.get("clips", []), "clips", bad)
-    robots = _str_list(data.get("robots", ["talos", "g1"]), "robots", bad)
+    robots = _str_list(data["robots"], "robots", bad) if "robots" in data else _every_robot()
     if not robots:
         raise bad("robots is empty", "robots")
     methods = _methods(data.get("methods", {}), bad)
@@ -268,6 +268,13 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
     for p in found:
         unique.setdefault(Path(p).resolve(), None)
     return list(unique)
+
+
+def _every_robot() -> list[str]:
+    """A suite that names no robots runs every robot of the robots folder (one TOML each)."""
+    from bench.robots import robot_names
+
+    return robot_names()
 
 
 def clip_id(path: Path) -> str:

@@ -33,11 +33,15 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 from threadpoolctl import threadpool_limits
 
 from bench import bspline
+from bench.checkgrid import check_grid
 from bench.errors import BadInput
 from bench.motion import Motion
 from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
+from bench.rnea import rnea_derivatives
+from bench.smoothmove import PEAK_TO_MEAN_SPEED
+from bench.statics import static_ratio as _static_over
 from methods import MethodResult
 
 CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
@@ -276,12 +280,7 @@ class _Solver:
                         x[which][j] -= h
             self.stats["fd_rnea"] += n * (3 * J + 1)
         else:
-            for i in range(n):
-                dq, dv, da = pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
-                A[i] = np.reshape(dq, (J, J))
-                Bv[i] = np.reshape(dv, (J, J))
-                M[i] = np.reshape(da, (J, J))
-            M = np.triu(M) + np.swapaxes(np.triu(M, 1), 1, 2)  # pinocchio fills the upper triangle
+            _, A, Bv, M = rnea_derivatives(m, q, v, a, d)
             self.stats["rnea_derivatives"] += n
         return A, Bv, M
 
@@ -485,8 +484,7 @@ class DenseCheck(NamedTuple):
 
 def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
     """The trajectory at `rate_hz` (both ends included): RNEA torques and limit ratios."""
-    n = int(np.ceil(t_end * rate_hz)) + 1
-    t = np.linspace(0.0, t_end, n)
+    t = check_grid(0.0, t_end, rate_hz)
     q, v, a = spl(t), spl(t, 1), spl(t, 2)
     tau = _rnea_all(model, model.createData(), q, v, a, np.empty_like(q))
     qv = np.maximum(0.0, np.maximum(q - limits.q_max, limits.q_min - q))
@@ -509,13 +507,6 @@ def _violating_times(chk: DenseCheck, threshold: float) -> np.ndarray:
     return np.unique(np.concatenate(out)) if out else np.array([])
 
 
-def _static_over(problem: Problem, poses: np.ndarray) -> np.ndarray:
-    """|gravity torque| / tau_max for each pose: [n, J]."""
-    m, d = problem.model, problem.model.createData()
-    g = np.array([pin.computeGeneralizedGravity(m, d, q) for q in poses])
-    return np.abs(g) / problem.limits.tau_max
-
-
 def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
     """The independent check (bench.plancheck, issue 4) on the solved motion, not the solver's own."""
     pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
@@ -533,10 +524,13 @@ def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
     return res
 
 
+LEAD_SPEED_FRACTION = 0.75  # the lead-in/out peaks at this fraction of the speed limit (2.5 x the mean)
+
+
 def lead_time(q_from: np.ndarray, q_to: np.ndarray, qd_max: np.ndarray, minimum: float) -> float:
-    """Time to move between postures at well under the speed limits (a smooth profile peaks near
-    1.9 x the mean speed; 2.5 x leaves room)."""
-    return float(max(minimum, 2.5 * np.max(np.abs(q_to - q_from) / qd_max)))
+    """Time to move between postures at well under the speed limits: a smooth profile peaks near
+    PEAK_TO_MEAN_SPEED x its mean speed, and the peak is kept at LEAD_SPEED_FRACTION of the limit."""
+    return float(max(minimum, PEAK_TO_MEAN_SPEED / LEAD_SPEED_FRACTION * np.max(np.abs(q_to - q_from) / qd_max)))
 
 
 def retarget(problem: Problem, config: Config) -> MethodResult:

@@ -2,10 +2,11 @@
 
 At each clip frame n: min_q ||q - q_c[n]||^2 + sigma ||P(q) - P_c[n]||^2, q_min <= q <= q_max,
 by Gauss-Newton steps solved as box-constrained QPs (clarabel, bench/ik.py), warm started from
-frame n-1. The first and last frames are the problem's q_start / q_end (the same optimum). The
-clip's own timing is kept; the frames are joined by a C2 cubic B-spline whose control points stay
-within the position limits (bench.ik.box_spline), so the curve does too. Velocity and torque
-limits are ignored on purpose: this is motion retargeting as computer graphics does it.
+frame n-1 (bench.frameik, the loop sequential's first stage runs too). The first and last frames
+are the problem's q_start / q_end (the same optimum). The clip's own timing is kept; the frames
+are joined by a C2 cubic B-spline whose control points stay within the position limits
+(bench.ik.box_spline), so the curve does too. Velocity and torque limits are ignored on purpose:
+this is motion retargeting as computer graphics does it.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.ik import FrameSolver, box_spline
+from bench.frameik import solve_frames
 from bench.motion import Motion
 from bench.problem import Problem
 from methods import MethodResult
@@ -37,36 +38,23 @@ class Kinematic:
 
     def retarget(self, problem: Problem, config: Config) -> MethodResult:
         t0 = time.perf_counter()
-        lim = problem.limits
-        sigma = problem.sigma if config.sigma is None else config.sigma
-        solver = FrameSolver(problem.model, problem.keypoint_frames, lim.q_min, lim.q_max, sigma, config.damping)
-        N = problem.n_frames
-        q = np.empty((N, problem.n_joints))
-        iterations = 0
-        unconverged = 0
-        q_prev = np.asarray(problem.q_start, float)
-        for n in range(N):
-            res = solver.solve(problem.q_ref[n], problem.keypoints_ref[n], q_prev, config.max_iterations, config.tol)
-            iterations += res.iterations
-            unconverged += res.iterations >= config.max_iterations
-            q[n] = q_prev = res.q
-        q[0] = np.clip(problem.q_start, lim.q_min, lim.q_max)
-        q[-1] = np.clip(problem.q_end, lim.q_min, lim.q_max)
+        ik = solve_frames(problem, config.max_iterations, config.tol, config.damping, config.sigma)
+        N, iterations = problem.n_frames, ik.iterations
         motion = Motion(
             joint_names=problem.joint_names,
-            spline=box_spline(problem.times, q, lim.q_min, lim.q_max),
+            spline=ik.spline,
             interpolation="cubic B-spline, knots at the frames, control points within the position limits (C2)",
             frame_times=np.asarray(problem.times, float),
             robot=problem.robot,
             method=self.name,
             clip=problem.clip,
-            meta={"config": vars(config) | {"sigma_used": sigma}},
+            meta={"config": vars(config) | {"sigma_used": ik.sigma}},
         )
         elapsed = time.perf_counter() - t0
         log = {
             "frames": N,
             "gauss_newton_steps": iterations,
-            "frames_at_max_iterations": int(unconverged),
+            "frames_at_max_iterations": ik.at_cap,
             "ms_per_frame": 1e3 * elapsed / max(N, 1),
         }
         return MethodResult("ok", motion, iterations, elapsed, "", log)

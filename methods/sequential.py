@@ -43,11 +43,14 @@ import numpy as np
 import pinocchio as pin
 import scipy.sparse as sp
 
+from bench import bspline
+from bench.checkgrid import check_grid
 from bench.errors import BadInput
-from bench.ik import FrameSolver, box_spline
+from bench.frameik import solve_frames
 from bench.motion import Motion
-from bench.plancheck import torques
 from bench.problem import Problem
+from bench.rnea import rnea_derivatives, torques
+from bench.statics import rest_overload
 from bench.trajqp import SplineBasis, solve_qp
 from methods import MethodResult, config_dict
 
@@ -114,9 +117,7 @@ class Infeasible(Exception):
 
 def check_times(basis: SplineBasis, rate_hz: float) -> np.ndarray:
     """The plan check's grid (bench.plancheck.sample_times) and every breakpoint."""
-    t0, t1 = basis.t_start, basis.t_end
-    grid = np.linspace(t0, t1, max(2, int(np.ceil((t1 - t0) * rate_hz)) + 1))
-    return np.unique(np.concatenate([grid, basis.breakpoints]))
+    return np.unique(np.concatenate([check_grid(basis.t_start, basis.t_end, rate_hz), basis.breakpoints]))
 
 
 def velocity_extrema(basis: SplineBasis, coefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -331,14 +332,8 @@ class Linear(NamedTuple):
 def _local_basis(space: SplineBasis, times: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     """First coefficient of each time's support and the [T, k+1] basis values for nu = 0, 1, 2."""
     k = space.degree
-    first = np.clip(np.searchsorted(space.knots, times, side="right") - 1 - k, 0, space.n_coef - k - 1)
-    local = []
-    for nu in range(3):
-        D = sp.coo_matrix(space.design(times, nu))
-        dense = np.zeros((len(times), k + 1))
-        np.add.at(dense, (D.row, D.col - first[D.row]), D.data)
-        local.append(dense)
-    return first, local
+    first = bspline.spans(space.knots, times, k)
+    return first, [bspline.local_values(space.design(times, nu), first, k) for nu in range(3)]
 
 
 def linearise(
@@ -365,15 +360,7 @@ def linearise(
     spline = basis.spline(coefs)
     q, qd, qdd = spline(uniq), spline(uniq, nu=1), spline(uniq, nu=2)
     first, (b0, b1, b2) = _local_basis(space, uniq)
-    data = model.createData()
-    tau = np.empty((len(uniq), J))
-    dq, dv, da = (np.empty((len(uniq), J, J)) for _ in range(3))
-    for i in range(len(uniq)):
-        d_q, d_v, d_a = pin.computeRNEADerivatives(model, data, q[i], qd[i], qdd[i])
-        dq[i], dv[i], da[i] = d_q, d_v, d_a
-        tau[i] = data.tau
-    if not np.any(np.tril(da[0], -1)) and J > 1:  # pinocchio versions that fill only M's upper half
-        da = np.triu(da) + np.transpose(np.triu(da, 1), (0, 2, 1))
+    tau, dq, dv, da = rnea_derivatives(model, q, qd, qdd)
     m, j = inv, np.asarray(joints)
     scale = 1.0 / tau_max[j]
     vals = (
@@ -447,16 +434,14 @@ def _excess(ratio: np.ndarray, bound: float) -> float:
 
 def gravity_certificate(problem: Problem) -> None:
     """Raise Infeasible when gravity alone exceeds a torque limit at a rest posture every
-    trajectory must hold (q_start / q_end with qd = qdd = 0)."""
-    lim, model = problem.limits, problem.model
-    for label, q in (("q_start", problem.q_start), ("q_end", problem.q_end)):
-        g = pin.computeGeneralizedGravity(model, model.createData(), np.asarray(q, dtype=float))
-        if np.any(np.abs(g) > lim.tau_max):
-            j = int(np.argmax(np.abs(g) / lim.tau_max))
-            raise Infeasible(
-                f"{problem.joint_names[j]}: gravity alone needs {abs(g[j]):.3g} N·m > {lim.tau_max[j]:g} N·m "
-                f"at the rest posture {label}, which every trajectory must hold"
-            )
+    trajectory must hold (q_start / q_end with qd = qdd = 0; bench.statics, as alm tests it)."""
+    over = rest_overload(problem)
+    if over is not None:
+        j, lim = over.joint, problem.limits
+        raise Infeasible(
+            f"{problem.joint_names[j]}: gravity alone needs {over.torque_nm:.3g} N·m > {lim.tau_max[j]:g} N·m "
+            f"at the rest posture {over.posture}, which every trajectory must hold"
+        )
 
 
 class _Context(NamedTuple):
@@ -491,7 +476,7 @@ def torque_windows(space: SplineBasis, times: np.ndarray, pad: int) -> list[tupl
     n, k = space.n_coef, space.degree
     if len(times) == 0:
         return []
-    first = np.clip(np.searchsorted(space.knots, times, side="right") - 1 - k, 0, n - k - 1)
+    first = bspline.spans(space.knots, times, k)
     lo, hi = np.maximum(first - pad, 0), np.minimum(first + k + 1 + pad, n)
     out: list[list[int]] = []
     for a, b in sorted(zip(lo.tolist(), hi.tolist(), strict=True)):
@@ -849,23 +834,10 @@ def limit_torque(
 
 
 def kinematic_stage(problem: Problem, config: Config) -> tuple[SplineBasis, np.ndarray, StageReport]:
-    """Eq. (1) per frame under position limits (bench.ik), warm started from the previous frame;
-    first/last frame = q_start/q_end; joined by bench.ik.box_spline (stays within the limits)."""
+    """Eq. (1) per frame under position limits, as the kinematic method solves it (bench.frameik)."""
     start = time.perf_counter()
-    lim = problem.limits
-    sigma = problem.sigma if config.sigma is None else config.sigma
-    solver = FrameSolver(problem.model, problem.keypoint_frames, lim.q_min, lim.q_max, sigma, config.ik_damping)
-    q = np.empty((problem.n_frames, problem.n_joints))
-    q_prev = np.asarray(problem.q_start, dtype=float)
-    iterations = at_cap = 0
-    for n in range(problem.n_frames):
-        res = solver.solve(problem.q_ref[n], problem.keypoints_ref[n], q_prev, config.ik_max_iterations, config.ik_tol)
-        iterations += res.iterations
-        at_cap += res.iterations >= config.ik_max_iterations
-        q[n] = q_prev = res.q
-    q[0] = np.clip(problem.q_start, lim.q_min, lim.q_max)
-    q[-1] = np.clip(problem.q_end, lim.q_min, lim.q_max)
-    spline = box_spline(problem.times, q, lim.q_min, lim.q_max)
+    ik = solve_frames(problem, config.ik_max_iterations, config.ik_tol, config.ik_damping, config.sigma)
+    spline = ik.spline
     basis = SplineBasis(knots=np.asarray(spline.t, dtype=float), degree=int(spline.k))
     coefs = np.asarray(spline.c, dtype=float)
     rep = report(
@@ -875,9 +847,9 @@ def kinematic_stage(problem: Problem, config: Config) -> tuple[SplineBasis, np.n
         coefs,
         config,
         converged=True,
-        iterations=iterations,
+        iterations=ik.iterations,
         time_s=time.perf_counter() - start,
-        message=f"{problem.n_frames} frames, {at_cap} at the Gauss-Newton cap",
+        message=f"{problem.n_frames} frames, {ik.at_cap} at the Gauss-Newton cap",
     )
     return basis, coefs, rep
 

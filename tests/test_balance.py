@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from bench import metrics as mt
-from bench.balance import GRAVITY, cart_table, cart_table_correction, com_share, leg_ik, zmp_target
+from bench.balance import cart_table, cart_table_correction, com_share, leg_ik, zmp_target
 from bench.planzmp import WholeBody
 from bench.robots import load_robot
 
@@ -16,10 +16,11 @@ from bench.robots import load_robot
 def test_cart_table_correction_matches_the_closed_form():
     """c - tau^2 c'' = P on [0, L], c(0) = c(L) = 0: c = P (1 - cosh((t - L/2)/tau) / cosh(L/(2 tau)))."""
     z, L, P, dt = 0.7, 2.0, 0.03, 0.002
-    tau = np.sqrt(z / GRAVITY)
+    g = 9.81
+    tau = np.sqrt(z / g)
     t = np.arange(0.0, L + dt / 2, dt)
     dp = np.full((len(t), 2), P)
-    c = cart_table_correction(dp, dt, z)
+    c = cart_table_correction(dp, dt, z, g)
     exact = P * (1 - np.cosh((t - L / 2) / tau) / np.cosh(L / (2 * tau)))
     np.testing.assert_allclose(c[:, 0], exact, atol=2e-6)
     assert c[0, 0] == 0.0 and c[-1, 0] == 0.0

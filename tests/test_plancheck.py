@@ -7,8 +7,9 @@ import pinocchio as pin
 import pytest
 
 from bench.motion import Motion
-from bench.plancheck import check_plan, fidelity, torques
+from bench.plancheck import check_plan, fidelity
 from bench.problem import Limits, Problem
+from bench.rnea import torques
 
 M, L, IYY, G = 2.0, 0.5, 0.01, 9.81
 PENDULUM = f"""<?xml version="1.0"?>

@@ -10,7 +10,7 @@ import pytest
 import bench.pipeline as pipeline
 from bench.cli import main
 from bench.motion import load_motion
-from bench.plancheck import torques
+from bench.rnea import torques
 from bench.robots import load_robot
 from methods import MethodResult
 

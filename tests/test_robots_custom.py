@@ -155,6 +155,17 @@ def test_one_toml_makes_a_robot(tiny_dir: Path) -> None:
     assert list((tiny_dir / "cache" / "meshes").glob("chest-*.stl"))
 
 
+def test_suites_that_name_no_robot_run_the_new_one(tiny_dir: Path) -> None:
+    from bench.suite import load_suite
+
+    assert load_suite("default").robots == load_suite("balanced").robots == ("tiny",)
+    suite = tiny_dir / "suites" / "s.toml"  # not in the robots folder: every TOML there is a robot
+    suite.parent.mkdir()
+    suite.write_text('methods = ["kinematic"]\n')
+    assert load_suite(suite).robots == ("tiny",)
+    assert load_suite("smoke").robots == ("g1",)  # a suite that names its robots keeps them
+
+
 def test_tiny_robot_agrees_and_stands(tiny_dir: Path) -> None:
     robot = load_robot("tiny")
     m = robot.mj_model()

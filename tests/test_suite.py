@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from bench.errors import BadInput
+from bench.robots import robot_names
 from bench.suite import load_suite, resolve_clips, suite_names, with_overrides
 
 
@@ -19,7 +20,8 @@ def _write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
 def test_shipped_suites():
     assert {"default", "smoke", "balanced"} <= set(suite_names())
     default = load_suite("default")
-    assert default.robots == ("talos", "g1")
+    assert default.robots == tuple(robot_names())  # every robot of the robots folder
+    assert {"talos", "g1"} <= set(default.robots)
     assert [m.label for m in default.methods] == ["kinematic", "alm", "sequential"]
     assert default.clips == () and default.external == ()
     assert load_suite("smoke").robots == ("g1",)
