@@ -231,6 +231,8 @@ def test_an_excluded_pair_posed_into_contact_reports_no_contact(name: str) -> No
     from bench.robots.mjcf import body_distance, range_clearance
 
     robot = load_robot(name)
+    if not robot.spec.mujoco.exclude_held:
+        pytest.skip("the robot excludes no held pair")
     m = robot.mj_model()
     d = mujoco.MjData(m)
     a, b = (_root(m, x) for x in robot.spec.mujoco.exclude_held[0])
@@ -245,19 +247,26 @@ def test_an_excluded_pair_posed_into_contact_reports_no_contact(name: str) -> No
     assert tuple(sorted((a, b))) not in _body_pairs_in_contact(m, d)
 
 
-KEPT = {"talos": ("torso_2_link", "arm_left_2_link"), "g1": ("torso_link", "left_shoulder_yaw_link")}
+def _chest_and_upper_arm(robot, m: mujoco.MjModel) -> tuple[str, str] | None:
+    """The rigid roots of the links the robot's TOML binds to the human chest and left upper arm
+    ([retarget] bones): a pair the model keeps in contact (an arm swung into the torso)."""
+    frames = {b: f for chain in robot.spec.retarget.get("chain", []) for b, f in chain.get("bones", {}).items()}
+    if "chest" not in frames or "left_shoulder" not in frames:
+        return None
+    return _root(m, frames["chest"]), _root(m, frames["left_shoulder"])
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_a_kept_pair_posed_into_contact_collides(name: str) -> None:
     from bench.robots.mjcf import range_clearance
 
-    if name not in KEPT:
-        pytest.skip("no kept pair named for this robot")
     robot = load_robot(name)
     m = robot.mj_model()
     d = mujoco.MjData(m)
-    a, b = KEPT[name]
+    pair = _chest_and_upper_arm(robot, m)
+    if pair is None:
+        pytest.skip("the robot's TOML binds no link to the human chest and left shoulder")
+    a, b = pair
     c = range_clearance(m, robot.mj.standing_qpos, a, b)
     assert c.distance < -1e-3
     d.qpos[:] = robot.mj.standing_qpos
@@ -272,11 +281,18 @@ def test_a_kept_pair_posed_into_contact_collides(name: str) -> None:
 def test_collision_geoms_moved_to_rigid_roots_keep_their_world_pose(name: str) -> None:
     """Every colliding mesh of MuJoCo's plain URDF import is in the robot's model, same mesh, same
     pose in the pelvis frame, at a random posture (the move onto rigid roots is exact)."""
-    from bench.robots.mjcf import urdf_for_mujoco
+    from bench.robots.mjcf import _lock, urdf_for_mujoco
 
     robot = load_robot(name)
     ours = robot.mj_model()
-    raw = mujoco.MjSpec.from_string(urdf_for_mujoco(robot)[0]).compile()
+    # MuJoCo's plain import of the same URDF, with the same joints locked (a joint locked at a
+    # nonzero angle moves the geoms after it) and so without the mimic equalities on them
+    plain_spec = mujoco.MjSpec.from_string(urdf_for_mujoco(robot)[0])
+    for eq in list(plain_spec.equalities):
+        plain_spec.delete(eq)
+    for joint, value in robot.locked_q.items():
+        _lock(plain_spec, joint, value)
+    raw = plain_spec.compile()
     rng = np.random.default_rng(3)
     q = {j: rng.uniform(*ours.jnt_range[ours.joint(j).id]) for j in robot.joint_names}
 
