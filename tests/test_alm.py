@@ -262,7 +262,12 @@ def test_certification_catches_a_planted_inter_sample_violation():
     assert r1.status == "ok", r1.message
     assert len(r1.log["refinements"]) > 1
     assert r1.log["constraint_samples"] > r0.log["constraint_samples"]
-    assert check_plan(p.model, p.limits, r1.motion).max_torque_ratio <= 1.005
+    independent = check_plan(p.model, p.limits, r1.motion)
+    assert independent.max_torque_ratio <= 1.005
+    # certified by the independent plan check itself (no fall-back to the solver's own check)
+    cert = r1.log["certification"]
+    assert cert["checker"] == "bench.plancheck.check_plan" and cert["passed"]
+    assert cert["max_torque_ratio"] == independent.max_torque_ratio
 
 
 def test_rest_posture_beyond_the_motor_is_infeasible_with_the_joint_named():

@@ -1,4 +1,4 @@
-"""The BVH reader on the 12 real clips in ../shared/clips (figures from its PROVENANCE.md)."""
+"""The BVH reader on the real clips in $MIMICBENCH_CLIPS (or ../shared/clips) (figures from its PROVENANCE.md)."""
 
 from __future__ import annotations
 

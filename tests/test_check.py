@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import gmr_dir
 
 from bench.cli import main
-from bench.paths import REPO_ROOT
 
-GMR_DIR = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+GMR_DIR = gmr_dir()
 
 
 class _Evil:
@@ -75,7 +75,9 @@ def test_malicious_pickle_refused_by_the_installed_command(tmp_path: Path) -> No
 
 @pytest.fixture(scope="module")
 def plancheck():
-    return pytest.importorskip("bench.plancheck")
+    from bench import plancheck
+
+    return plancheck
 
 
 @pytest.mark.parametrize("stem", ["cmu_02_05_punch_strike", "bandai2_wave_right_hand_normal_001"])

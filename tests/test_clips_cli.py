@@ -68,7 +68,7 @@ def test_info_json_matches_provenance(name: str, clips_dir: Path, capsys: pytest
 def test_catalog_covers_the_shared_clips(clips_dir: Path) -> None:
     catalog = {e.file: e for e in load_catalog()}
     files = sorted(p for p in clips_dir.rglob("*") if p.suffix in (".bvh", ".amc", ".asf"))
-    assert len(files) >= 12
+    assert len(files) >= len(PROVENANCE)  # every clip the provenance lists, at least
     for path in files:
         entry = catalog[path.name]
         assert entry.sha256 == sha256_file(path)
@@ -134,6 +134,9 @@ def test_info_amc_with_explicit_asf(asfamc_dir: Path, tmp_path: Path, capsys: py
 
 def test_find_clips_pairs_amc_with_asf(asfamc_dir: Path, clips_dir: Path) -> None:
     found = find_clips([clips_dir])
-    assert sum(p.suffix == ".bvh" for p in found) == 12
-    assert sorted(p.name for p in found if p.suffix == ".amc") == ["02_05.amc", "02_07.amc", "135_06.amc"]
+    bvh = [*clips_dir.glob("*.bvh"), *asfamc_dir.glob("*.bvh")]
+    assert sum(p.suffix == ".bvh" for p in found) == len(bvh) > 0
+    subjects = {p.stem for p in asfamc_dir.glob("*.asf")}
+    paired = sorted(p.name for p in asfamc_dir.glob("*.amc") if p.stem.split("_")[0] in subjects)
+    assert sorted(p.name for p in found if p.suffix == ".amc") == paired != []
     assert np.all([p.exists() for p in found])

@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import gmr_dir
 from scipy.spatial.transform import Rotation
 
 from bench.errors import BadInput
 from bench.importers import csvfile, detect_format, documented_joint_order, load_motion_file, match_external, mjlab
 from bench.importers.safe_pickle import safe_load
 from bench.motion import Motion, save_motion
-from bench.paths import REPO_ROOT
 from bench.robots import load_robot
 
-GMR_DIR = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+GMR_DIR = gmr_dir()
 GMR_FILES = ("cmu_02_05_punch_strike", "bandai2_wave_right_hand_normal_001")
 # GMR README: left leg, right leg, waist yaw/roll/pitch, left arm, right arm
 GMR_G1_ORDER = (

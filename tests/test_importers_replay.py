@@ -16,7 +16,9 @@ from bench.robots import load_robot
 
 @pytest.fixture(scope="module")
 def replay():
-    return pytest.importorskip("bench.replay").replay
+    from bench.replay import replay
+
+    return replay
 
 
 @pytest.mark.parametrize("stem", ["cmu_02_05_punch_strike", "bandai2_wave_right_hand_normal_001"])

@@ -6,6 +6,7 @@ import io
 from pathlib import Path
 
 import pytest
+from conftest import gmr_dir
 from test_runner_fakes import fake_execute, register_fake_method
 
 from bench import runner
@@ -155,10 +156,9 @@ def test_unknown_replay_setting_is_bad_input_before_any_run(tmp_path, fake_metho
 
 def test_external_files_run_on_the_robot_they_are_for(clips_dir):
     """The shared GMR outputs are G1 motions: with talos and g1 in the suite they make g1 runs only."""
-    from bench.paths import REPO_ROOT
     from bench.suite import parse_suite
 
-    peers = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+    peers = gmr_dir()
     if not peers.is_dir():
         pytest.skip("no shared GMR outputs")
     suite = parse_suite(

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import gmr_dir
 
 from bench.cli import main
-from bench.paths import REPO_ROOT
 from bench.results import is_timing
 
 CLIP = "bandai2_wave_right_hand_normal_001"  # 6 s at 30 fps, the shortest public clip
-PEERS = REPO_ROOT.parent / "shared" / "peers" / "gmr"
+PEERS = gmr_dir()
 
 
 def _have_pipeline() -> bool:

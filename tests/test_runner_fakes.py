@@ -74,3 +74,24 @@ def register_fake_method() -> None:
     module = types.ModuleType("methods.fake")
     module.METHOD = _FakeMethod()
     sys.modules["methods.fake"] = module
+
+
+WINDOW_S = 2.0  # of the clip, for the determinism test: long enough to load the solvers
+
+
+def retarget_window(job) -> dict:
+    """A real retarget of the clip's first WINDOW_S seconds (no replay): status, the plan figures
+    and a hash of the motion's samples at its frame times."""
+    import numpy as np
+
+    from bench.clips import load_clip
+    from bench.pipeline import retarget_human
+
+    human = load_clip(job.clip_path).window(0.0, WINDOW_S)
+    run = retarget_human(human, job.robot, job.method, dict(job.overrides))
+    motion = run.result.motion
+    s = motion.sample(np.asarray(motion.frame_times, dtype=float))
+    q = np.ascontiguousarray(np.concatenate([s.q, s.qd, s.qdd], axis=1))
+    row = {"status": run.result.status, "q_sha256": hashlib.sha256(q.tobytes()).hexdigest()}
+    row.update({f"plan_{k}": v for k, v in run.record["plan"].items()})
+    return row

@@ -193,9 +193,13 @@ def test_method_result_and_log(order):
         assert last[key] - 1e-2 <= getattr(final, key) <= last[key] + 1e-9
     last_limit = {"velocity": final.max_velocity_ratio, "torque": final.max_torque_ratio}[order.split(",")[-1]]
     assert last_limit <= 1.0
-    broken = [r for r in result.log["re_violated"] if r.startswith(order.split(",")[0])]
-    first_ratio = {"velocity": final.max_velocity_ratio, "torque": final.max_torque_ratio}[order.split(",")[0]]
-    assert bool(broken) == (first_ratio > 1.0 + 1e-6)
+    # the finding the seed paper reports against this approach, in either order: the later stage
+    # breaks the earlier one's limit again, and the log says so
+    first = order.split(",")[0]
+    broken = [r for r in result.log["re_violated"] if r.startswith(first)]
+    first_ratio = {"velocity": final.max_velocity_ratio, "torque": final.max_torque_ratio}[first]
+    assert first_ratio > 1.0 + 1e-6 and len(broken) == 1, result.log["re_violated"]
+    assert f"broken again by the {order.split(',')[1]} stage" in broken[0]
 
 
 def test_re_violations_names_the_stage_that_broke_a_limit():
