@@ -494,17 +494,14 @@ def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
 def _violating_times(chk: DenseCheck, threshold: float) -> np.ndarray:
     """Times of the local maxima of each joint's torque ratio above `threshold` (speeds and positions
     are bounded exactly through the spline's control polygons)."""
-    out = []
-    for r in (chk.tau_ratio,):
-        over = r > threshold
-        if not over.any():
-            continue
-        peak = np.zeros_like(over)
-        peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
-        peak[[0, -1]] = True
-        sel = np.nonzero(over & peak)[0]
-        out.append(chk.times[sel])
-    return np.unique(np.concatenate(out)) if out else np.array([])
+    r = chk.tau_ratio
+    over = r > threshold
+    if not over.any():
+        return np.array([])
+    peak = np.zeros_like(over)
+    peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
+    peak[[0, -1]] = True
+    return np.unique(chk.times[np.nonzero(over & peak)[0]])
 
 
 def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:

@@ -73,7 +73,7 @@ class Config:
     max_iterations: int = 60  # torque SQP iterations per window (accepted steps and rejections)
     torque_window_s: float = 0.25  # torque stage: padding of each window around violations (0: one window)
     max_window_rounds: int = 4  # torque stage: rounds of windows, each with twice the padding
-    raise_price_damped: bool = True  # raise rho at a negligible step even while damped (else only at low damping)
+    raise_price_damped: bool = True  # raise the price at a negligible step even while damped (else at low damping only)
     torque_chunk_s: float = 0.5  # torque stage: longer windows are swept in chunks of this (0: never)
     max_refinements: int = 20  # velocity stage: rounds of adding constraint times
     step_tol: float = 1e-5  # rad: the torque SQP has converged when no coefficient moves more,
@@ -392,12 +392,12 @@ class _TorqueQP(NamedTuple):
     fixed_hi: list[np.ndarray]
 
     @classmethod
-    def build(cls, H, g, G, ends, ends_rhs, pos_rows, fixed_lo, fixed_hi, rho, bound) -> _TorqueQP:
+    def build(cls, H, g, G, ends, ends_rhs, pos_rows, fixed_lo, fixed_hi, price, bound) -> _TorqueQP:
         R, nx = G.shape
         Z = sp.csr_matrix
         I_R = sp.identity(R, format="csr")
         P = sp.block_diag([H, Z((2 * R, 2 * R))], format="csc")
-        c = np.concatenate([g, np.full(R, rho), np.zeros(R)])
+        c = np.concatenate([g, np.full(R, price), np.zeros(R)])
         eq, rhs = [sp.hstack([G, Z((R, R)), -I_R])], [np.zeros(R)]
         if ends is not None:
             eq.append(sp.hstack([ends, Z((ends.shape[0], 2 * R))]))
@@ -745,11 +745,11 @@ def limit_torque(
 
     Each SQP iteration linearises tau/tau+ at the rows (time, joint) that can bind: every
     breakpoint and every grid-local peak whose ratio is at least `active_fraction`, plus every peak
-    that was ever over the bound, and every grid point over it. Excess is elastic (slacks priced
-    at rho, from `slack_weight`), so each QP is feasible; a step is accepted when it lowers the l1
-    merit (objective + rho x excess over the window's grid) by a tenth of what the QP predicted
+    that was ever over the bound, and every grid point over it. Excess is elastic (slacks at a
+    price, from `slack_weight`), so each QP is feasible; a step is accepted when it lowers the l1
+    merit (objective + price x excess over the window's grid) by a tenth of what the QP predicted
     (or after a second-order correction), else the damping grows tenfold. At a stationary point
-    with excess left, rho grows tenfold (up to 1e6).
+    with excess left, the price grows tenfold (up to 1e6).
     """
     start = time.perf_counter()
     model, lim = problem.model, problem.limits
