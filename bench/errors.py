@@ -24,3 +24,11 @@ class BadInput(Exception):
             where = self.file if self.line is None else f"{self.file}:{self.line}"
             where += ": "
         return f"{where}{self.message}"
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as a row's `error`: BadInput as its message, anything else with its type; one
+    line of at most 400 characters."""
+    text = str(exc) if isinstance(exc, BadInput) else f"{type(exc).__name__}: {exc}"
+    text = " ".join(text.split())
+    return text[:400] if text else type(exc).__name__

@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 
 from bench import progress
-from bench.runner import Job
+from bench.errors import one_line
+from bench.jobs import Job
+from bench.jsonable import to_jsonable
 
 SERIES_HZ = 100.0
 SNAPSHOTS = 6
@@ -32,8 +34,6 @@ _RUNNER_REPLAY_KEYS = ("rrd", "timeseries")
 def execute(job: Job) -> dict[str, Any]:
     """The job's row. A stage that raises ends the run `failed`, naming the stage in
     `failed_stage`, with every figure computed before it kept (plan check, fidelity)."""
-    from bench.runner import one_line
-
     row: dict[str, Any] = {}
     tracker = _Stage()
     with progress.listening(tracker):
@@ -56,47 +56,57 @@ class _Stage:
         self.name = name
 
 
-@functools.lru_cache(maxsize=4)
-def _human(clip_path: str, asf: str | None):
-    from bench.clips import load_clip
+class WorkerCache:
+    """A worker's clip and reference caches, passed to bench.pipeline as its `Sources`.
 
-    return load_clip(Path(clip_path), asf=asf)
+    Clips: the last four read. References: the clip x robot this worker last ran (the reference
+    costs seconds on a long clip; the methods of a clip x robot share it, and the scheduler keeps
+    them on one worker). A cached reference is shared by several runs, so its arrays are made
+    read-only: no method may edit it."""
+
+    def __init__(self) -> None:
+        self.human = functools.lru_cache(maxsize=4)(self._read)
+        self._problems: dict[tuple, Any] = {}
+
+    @staticmethod
+    def _read(clip_path: str, asf: str | None):
+        from bench.clips import load_clip
+
+        return load_clip(Path(clip_path), asf=asf)
+
+    def load_clip(self, path, asf=None):
+        return self.human(str(path), None if asf is None else str(asf))
+
+    def build_problem(self, human, robot, sigma=None, **kwargs):
+        from bench.reference import build_problem
+
+        key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
+        if key not in self._problems:
+            self._problems.clear()  # one clip x robot at a time
+            args = {} if sigma is None else {"sigma": sigma}
+            problem = build_problem(human, robot, **args, **kwargs)
+            for value in vars(problem).values():
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            self._problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
+        return self._problems[key][1]
+
+    def sources(self):
+        from bench.pipeline import Sources
+
+        return Sources(load_clip=self.load_clip, build_problem=self.build_problem)
 
 
-_problems: dict[tuple, Any] = {}
-
-
-def _cached_problem(human, robot, sigma=None, **kwargs):
-    """bench.reference.build_problem, memoised per worker for the clip x robot it last ran (the
-    reference costs seconds on a long clip; the three methods of a clip x robot share it)."""
-    from bench.reference import build_problem
-
-    key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
-    if key not in _problems:
-        _problems.clear()  # one clip x robot at a time: the scheduler keeps them together
-        args = {} if sigma is None else {"sigma": sigma}
-        problem = build_problem(human, robot, **args, **kwargs)
-        for value in vars(problem).values():  # shared by several runs: no method may edit it
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-        _problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
-    return _problems[key][1]
-
-
-@functools.cache
-def _install_caches() -> None:
-    """Route the pipeline's clip reading and reference building through the worker's caches."""
-    from bench import pipeline
-
-    pipeline.load_clip = lambda path, asf=None: _human(str(path), None if asf is None else str(asf))
-    pipeline.build_problem = _cached_problem
+_cache = WorkerCache()  # one per worker process (the jobs of a worker run one after another)
 
 
 def _method(job: Job, row: dict[str, Any]) -> None:
     from bench import pipeline
 
-    _install_caches()
-    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf)
+    sources = _cache.sources()
+    rt = pipeline.retarget_clip(
+        Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf, sources=sources
+    )
     row.update(flatten_record(rt.record))
     motion = rt.result.motion
     if motion is None or row["status"] == "failed":
@@ -127,7 +137,7 @@ def _external(job: Job, row: dict[str, Any]) -> None:
     imported = load_motion_file(Path(job.motion_file), job.motion_format, job.robot, job.fps)
     robot = load_robot(job.robot)
     motion = imported.motion
-    human = _human(job.clip_path, job.asf)
+    human = _cache.load_clip(job.clip_path, job.asf)
     progress.stage("reference")
     problem = build_problem(human, robot)
     progress.stage("plan_check")
@@ -196,14 +206,12 @@ def _cell(value: Any) -> Any:
         return value
     if hasattr(value, "__fspath__"):
         return str(value)
-    from bench.commands import to_jsonable
-
     return json.dumps(to_jsonable(value))
 
 
 def _save_motion(out: Path, job: Job, motion, model, reference_q) -> str:
     from bench.motion import save_motion
-    from bench.plancheck import torques
+    from bench.rnea import torques
 
     s = motion.sample(np.asarray(motion.frame_times, dtype=float))
     tau = torques(model, s.q, s.qd, s.qdd)

@@ -5,7 +5,7 @@ A suite is a TOML file, `bench/suites/<name>.toml` or any user file:
     description = "what this suite measures"
     clips = ["cmu_02_05", "mocap/*.bvh", "more_clips/"]   # ids, globs, files or folders; [] = search path
     subfolders = false                                    # true: also folders' asfamc/ (CMU AMC copies)
-    robots = ["talos", "g1"]
+    robots = ["talos", "g1"]                              # default: every robot in the robots folder
     timeout_s = 600                                       # per run; a run past it becomes a failed row
 
     [methods.kinematic]                                   # one table per method, its config overrides
@@ -43,13 +43,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from bench.clips.formats import clip_suffixes
 from bench.errors import BadInput
 
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
-CLIP_SUFFIXES = (".bvh", ".amc")
 _TOP_KEYS = {"name", "description", "clips", "subfolders", "robots", "methods", "timeout_s", "replay", "external"}
 _EXTERNAL_KEYS = {"label", "folder", "format", "fps", "robots"}
-_FORMATS = ("auto", "npz", "gmr", "csv", "mjlab")
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,7 @@ class Suite:
     description: str = ""
     clips: tuple[str, ...] = ()  # as written: ids, globs, files, folders; () = the search path
     subfolders: bool = False  # also the asfamc/ sub-folders bench.clips.find_clips looks into
-    robots: tuple[str, ...] = ("talos", "g1")
+    robots: tuple[str, ...] = ()  # load_suite: every robot in the robots folder when the file names none
     methods: tuple[MethodEntry, ...] = ()
     external: tuple[ExternalEntry, ...] = ()
     replay: dict[str, Any] = field(default_factory=dict)
@@ -156,7 +155,7 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
         raise bad(f"unknown suite key {unknown[0]!r} (known: {', '.join(sorted(_TOP_KEYS))})", unknown[0])
     name = str(data.get("name") or (path.stem if path else "suite"))
     clips = _str_list(data.get("clips", []), "clips", bad)
-    robots = _str_list(data.get("robots", ["talos", "g1"]), "robots", bad)
+    robots = _str_list(data["robots"], "robots", bad) if "robots" in data else _every_robot()
     if not robots:
         raise bad("robots is empty", "robots")
     methods = _methods(data.get("methods", {}), bad)
@@ -250,9 +249,9 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
         expanded = _expand(entry, base)
         if any(ch in entry for ch in "*?["):
             hits = sorted(Path(p) for p in glob.glob(str(expanded), recursive=True))
-            hits = [h for h in hits if h.suffix.lower() in CLIP_SUFFIXES and h.is_file()]
+            hits = [h for h in hits if h.suffix.lower() in clip_suffixes() and h.is_file()]
             if not hits:
-                raise BadInput(f"clip pattern {entry!r} matches no .bvh or .amc file", suite.source)
+                raise BadInput(f"clip pattern {entry!r} matches no {' or '.join(clip_suffixes())} file", suite.source)
             found.extend(hits)
         elif expanded.is_dir():
             found.extend(find_clips([expanded]))
@@ -272,6 +271,13 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
     return list(unique.values())
 
 
+def _every_robot() -> list[str]:
+    """A suite that names no robots runs every robot of the robots folder (one TOML each)."""
+    from bench.robots import robot_names
+
+    return robot_names()
+
+
 def clip_id(path: Path) -> str:
     """The name a clip goes by in the results (its file stem)."""
     return Path(path).stem
@@ -280,7 +286,7 @@ def clip_id(path: Path) -> str:
 def _is_id(entry: str, base: Path) -> bool:
     if any(ch in entry for ch in "*?[") or "/" in entry or os.sep in entry or entry.startswith("~"):
         return False
-    if Path(entry).suffix.lower() in CLIP_SUFFIXES:
+    if Path(entry).suffix.lower() in clip_suffixes():
         return False
     return not _expand(entry, base).exists()
 
@@ -319,6 +325,8 @@ def _methods(value: Any, bad) -> list[MethodEntry]:
 
 
 def _external(value: Any, base: Path, bad) -> list[ExternalEntry]:
+    from bench.importers import formats as importer_formats
+
     if isinstance(value, dict):  # [external.gmr] tables
         value = [{"label": k, **v} if isinstance(v, dict) else v for k, v in value.items()]
     if not isinstance(value, list):
@@ -331,8 +339,9 @@ def _external(value: Any, base: Path, bad) -> list[ExternalEntry]:
         if unknown:
             raise bad(f"unknown key {unknown[0]!r} in an external entry (known: {', '.join(sorted(_EXTERNAL_KEYS))})")
         fmt = str(table.get("format", "auto"))
-        if fmt not in _FORMATS:
-            raise bad(f"external format {fmt!r} is not one of {', '.join(_FORMATS)}", fmt)
+        known = ("auto", *importer_formats())
+        if fmt not in known:
+            raise bad(f"external format {fmt!r} is not one of {', '.join(known)}", fmt)
         fps = table.get("fps")
         if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0):
             raise bad(f"external fps must be a positive number, got {fps!r}", "fps")

@@ -30,12 +30,18 @@ from typing import Literal, NamedTuple
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_solve_banded, cholesky_banded
+from threadpoolctl import threadpool_limits
 
 from bench import bspline
+from bench.checkgrid import check_grid
 from bench.errors import BadInput
 from bench.motion import Motion
+from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
+from bench.rnea import rnea_derivatives
+from bench.smoothmove import PEAK_TO_MEAN_SPEED
+from bench.statics import static_ratio as _static_over
 from methods import MethodResult
 
 CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
@@ -75,12 +81,6 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
-
-
-class _Sampling(NamedTuple):
-    frames: bspline.Basis
-    cons: bspline.Basis
-    reg: bspline.Basis
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -280,12 +280,7 @@ class _Solver:
                         x[which][j] -= h
             self.stats["fd_rnea"] += n * (3 * J + 1)
         else:
-            for i in range(n):
-                dq, dv, da = pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
-                A[i] = np.reshape(dq, (J, J))
-                Bv[i] = np.reshape(dv, (J, J))
-                M[i] = np.reshape(da, (J, J))
-            M = np.triu(M) + np.swapaxes(np.triu(M, 1), 1, 2)  # pinocchio fills the upper triangle
+            _, A, Bv, M = rnea_derivatives(m, q, v, a, d)
             self.stats["rnea_derivatives"] += n
         return A, Bv, M
 
@@ -489,8 +484,7 @@ class DenseCheck(NamedTuple):
 
 def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
     """The trajectory at `rate_hz` (both ends included): RNEA torques and limit ratios."""
-    n = int(np.ceil(t_end * rate_hz)) + 1
-    t = np.linspace(0.0, t_end, n)
+    t = check_grid(0.0, t_end, rate_hz)
     q, v, a = spl(t), spl(t, 1), spl(t, 2)
     tau = _rnea_all(model, model.createData(), q, v, a, np.empty_like(q))
     qv = np.maximum(0.0, np.maximum(q - limits.q_max, limits.q_min - q))
@@ -500,47 +494,25 @@ def dense_check(model, limits, spl, t_end: float, rate_hz: float) -> DenseCheck:
 def _violating_times(chk: DenseCheck, threshold: float) -> np.ndarray:
     """Times of the local maxima of each joint's torque ratio above `threshold` (speeds and positions
     are bounded exactly through the spline's control polygons)."""
-    out = []
-    for r in (chk.tau_ratio,):
-        over = r > threshold
-        if not over.any():
-            continue
-        peak = np.zeros_like(over)
-        peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
-        peak[[0, -1]] = True
-        sel = np.nonzero(over & peak)[0]
-        out.append(chk.times[sel])
-    return np.unique(np.concatenate(out)) if out else np.array([])
-
-
-def _static_over(problem: Problem, poses: np.ndarray) -> np.ndarray:
-    """|gravity torque| / tau_max for each pose: [n, J]."""
-    m, d = problem.model, problem.model.createData()
-    g = np.array([pin.computeGeneralizedGravity(m, d, q) for q in poses])
-    return np.abs(g) / problem.limits.tau_max
+    r = chk.tau_ratio
+    over = r > threshold
+    if not over.any():
+        return np.array([])
+    peak = np.zeros_like(over)
+    peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
+    peak[[0, -1]] = True
+    return np.unique(chk.times[np.nonzero(over & peak)[0]])
 
 
 def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
-    try:
-        from bench.plancheck import check_plan  # the independent check (issue 4)
-    except ImportError:
-        check_plan = None
-    if check_plan is not None:
-        pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
-        res = {
-            "checker": "bench.plancheck.check_plan",
-            "max_torque_ratio": float(pc.max_torque_ratio),
-            "max_velocity_ratio": float(pc.max_velocity_ratio),
-            "max_position_violation_rad": float(pc.max_position_violation_rad),
-        }
-    else:
-        chk = dense_check(problem.model, problem.limits, motion.spline, motion.t_end, rate_hz)
-        res = {
-            "checker": "methods.alm.dense_check (bench.plancheck not available)",
-            "max_torque_ratio": float(chk.tau_ratio.max()),
-            "max_velocity_ratio": float(chk.qd_ratio.max()),
-            "max_position_violation_rad": float(chk.q_violation.max()),
-        }
+    """The independent check (bench.plancheck, issue 4) on the solved motion, not the solver's own."""
+    pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
+    res = {
+        "checker": "bench.plancheck.check_plan",
+        "max_torque_ratio": float(pc.max_torque_ratio),
+        "max_velocity_ratio": float(pc.max_velocity_ratio),
+        "max_position_violation_rad": float(pc.max_position_violation_rad),
+    }
     res["passed"] = bool(
         res["max_torque_ratio"] <= CERTIFY_TOL
         and res["max_velocity_ratio"] <= CERTIFY_TOL
@@ -549,19 +521,18 @@ def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
     return res
 
 
+LEAD_SPEED_FRACTION = 0.75  # the lead-in/out peaks at this fraction of the speed limit (2.5 x the mean)
+
+
 def lead_time(q_from: np.ndarray, q_to: np.ndarray, qd_max: np.ndarray, minimum: float) -> float:
-    """Time to move between postures at well under the speed limits (a smooth profile peaks near
-    1.9 x the mean speed; 2.5 x leaves room)."""
-    return float(max(minimum, 2.5 * np.max(np.abs(q_to - q_from) / qd_max)))
+    """Time to move between postures at well under the speed limits: a smooth profile peaks near
+    PEAK_TO_MEAN_SPEED x its mean speed, and the peak is kept at LEAD_SPEED_FRACTION of the limit."""
+    return float(max(minimum, PEAK_TO_MEAN_SPEED / LEAD_SPEED_FRACTION * np.max(np.abs(q_to - q_from) / qd_max)))
 
 
 def retarget(problem: Problem, config: Config) -> MethodResult:
     """Solve problem (12) for `problem`; one BLAS thread (the band solves are small, threads only
     contend with the runner's other workers)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: without it BLAS keeps its own thread count
-        return _retarget(problem, config)
     with threadpool_limits(limits=1, user_api="blas"):
         return _retarget(problem, config)
 
