@@ -27,6 +27,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 from bench import progress
@@ -294,8 +295,38 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
             w.kill()
 
 
-def _ray_task(execute: Execute, job: Job) -> dict:
-    return safe_execute(execute, job)
+def _ray_task(execute: Execute, job: Job, inputs: dict) -> tuple[dict, dict[str, bytes]]:
+    from bench.rayship import run_shipped
+
+    return run_shipped(safe_execute, execute, job, inputs)
+
+
+def _ray_env() -> dict[str, str]:
+    """The environment a cluster's workers get: one thread each, and our MIMICBENCH_* settings."""
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env.update({k: v for k, v in os.environ.items() if k.startswith("MIMICBENCH_")})
+    return env
+
+
+def _loopback_node(address: str) -> dict[str, str]:
+    """A cluster on this machine's loopback (`ray start --node-ip-address 127.0.0.2`, the README's
+    recipe): the driver joins it as that node. Ray maps 127.0.0.1 itself to the machine's network
+    address, so the recipe uses other loopback addresses."""
+    import ipaddress
+
+    host = address.rsplit(":", 1)[0].removeprefix("ray://")
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return {}
+    return {"_node_ip_address": host} if loopback and host != "127.0.0.1" else {}
+
+
+class _Inputs(dict):
+    """{path: object ref}; resolved on the worker (Ray resolves only top-level argument refs)."""
+
+    def resolve(self, ray) -> dict[str, tuple[str, bytes]]:
+        return {p: ray.get(ref) for p, ref in self.items()}
 
 
 def _run_ray(jobs: list[Job], on_row, execute: Execute, n_workers: int, address: str | None) -> None:
@@ -303,11 +334,15 @@ def _run_ray(jobs: list[Job], on_row, execute: Execute, n_workers: int, address:
         import ray
     except ImportError:
         raise BadInput('the ray backend needs Ray: pip install "mimicbench[ray]"') from None
+    from bench.rayship import check_nodes, input_files, sha256_bytes, write_outputs
+
     started_here = not ray.is_initialized()
     if started_here:
-        threads = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        threads = _ray_env()
         if address:
-            ray.init(address=address, runtime_env={"env_vars": threads}, log_to_driver=False)
+            ray.init(
+                address=address, runtime_env={"env_vars": threads}, log_to_driver=False, **_loopback_node(address)
+            )
         else:  # a local Ray for this run: its workers inherit our environment
             for var, value in threads.items():
                 os.environ.setdefault(var, value)
@@ -318,17 +353,29 @@ def _run_ray(jobs: list[Job], on_row, execute: Execute, n_workers: int, address:
         pending = schedule(jobs)
         flying: dict[Any, tuple[Job, float]] = {}
         execute_ref = ray.put(execute)
+        check_nodes(ray, sorted({j.robot for j in jobs}))
+        shipped: dict[str, Any] = {}  # driver path -> object ref of (sha256, bytes), put once
+
+        def inputs_of(job: Job) -> dict[str, Any]:
+            for path in input_files(job):
+                if path not in shipped:
+                    data = Path(path).read_bytes()
+                    shipped[path] = ray.put((sha256_bytes(data), data))
+            return {p: shipped[p] for p in input_files(job)}
+
         while pending or flying:
             while pending and len(flying) < slots:
                 job = pending.pop(0)
-                flying[task.remote(execute_ref, job)] = (job, time.monotonic())
+                refs = inputs_of(job)
+                flying[task.remote(execute_ref, job, _Inputs(refs))] = (job, time.monotonic())
             now = time.monotonic()
             wait_s = min([t0 + j.timeout_s - now for j, t0 in flying.values()] + [1.0])
             done, _ = ray.wait(list(flying), num_returns=1, timeout=max(0.0, wait_s))
             for ref in done:
                 job, _ = flying.pop(ref)
                 try:
-                    row = ray.get(ref)
+                    row, outputs = ray.get(ref)
+                    write_outputs(job.out_dir, outputs)
                     on_row(job, finish_row(job, row))
                 except Exception as exc:  # noqa: BLE001 - a crashed task is one failed row
                     on_row(job, failed(job, "ray task failed: " + one_line(exc)))

@@ -95,3 +95,22 @@ def retarget_window(job) -> dict:
     row = {"status": run.result.status, "q_sha256": hashlib.sha256(q.tobytes()).hexdigest()}
     row.update({f"plan_{k}": v for k, v in run.record["plan"].items()})
     return row
+
+
+def fake_execute_files(job) -> dict:
+    """fake_execute that also writes a file under the run folder (as a real job writes its motion)
+    and says which Ray node ran it."""
+    row = fake_execute(job)
+    rel = f"motions/{job.stem}.txt"
+    path = os.path.join(job.out_dir, rel)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(job.clip_path, "rb") as f, open(path, "w") as out:
+        out.write(hashlib.sha256(f.read()).hexdigest())
+    row["motion_path"] = rel
+    try:
+        import ray
+
+        row["node"] = ray.get_runtime_context().get_node_id() if ray.is_initialized() else "local"
+    except ImportError:
+        row["node"] = "local"
+    return row
