@@ -19,11 +19,13 @@ import methods
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
+from bench.imitation import plan_imitation
 from bench.motion import save_motion
 from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity, torques
 from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.robots import load_robot
+from bench.verdict import within_limits
 from methods import MethodResult
 
 PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
@@ -75,6 +77,9 @@ def retarget_human(
         plan = check_plan(problem.model, problem.limits, result.motion)
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
+    record["plan"]["within_limits"] = within_limits(plan)  # bench.verdict: the tolerance stated there
+    if fid is not None:  # the field's metrics beside ours (bench.imitation)
+        record["fidelity"].update(plan_imitation(problem, result.motion))
     return Retargeted(human, robot, problem, result, plan, fid, record)
 
 

@@ -37,7 +37,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from bench import imitation
 from bench import metrics as mt
+from bench import replayscore as rs
 from bench.footforce import CornerForces, pyramid_edges
 from bench.plancheck import torques
 from bench.planzmp import PlanZmp, WholeBody, hull_margin, plan_zmp
@@ -371,7 +373,7 @@ def score(
     )
     zmp = np.full((T, 2), np.nan)
     margin = np.full(T, np.nan)
-    zmp[after], margin[after] = z.zmp_xy, z.margin_m
+    zmp[after], margin[after] = z.zmp_xy, rs.with_gaps(z.margin_m, rs.has_support(z.zmp_xy, feet[after]))
     torque = mt.torque_stats(tr.tau_demand[after], rm.tracked_limit)
     legs = mt.torque_stats(tr.tau_held_demand[after], rm.held_limit)
     non_foot = tr.floor_found - tr.foot_found.sum(axis=1)
@@ -429,6 +431,8 @@ def score(
         "hold_s": (T - settle_steps - motion_steps) * rm.dt,
         "no_support_margin_m": mt.NO_SUPPORT_MARGIN_M,
     }
+    # support-aware margins, everything scored up to the fall, fall time and reason (bench.replayscore)
+    metrics.update(rs.score_up_to_fall(rm, tr, settle_steps, motion_steps, z, fall, com_end, max_drop_m))
     series = ReplaySeries(
         times=tr.times,
         joint_names=names,
@@ -746,9 +750,11 @@ def replay(
     hands_plan = _hands(upper, frames, q_ref[rows])
     metrics, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan)
     metrics["hand_error_is"] = (
-        f"RMS over the motion sampled at {1.0 / (step * dt):g} Hz and both hands of |p_sim - p_plan|, "
+        f"RMS over the motion (up to a fall) sampled at {1.0 / (step * dt):g} Hz and both hands of |p_sim - p_plan|, "
         "pelvis frame (fixed-base upper-body kinematics)"
     )
+    # the field's imitation metrics and success, up to the fall (bench.imitation)
+    metrics.update(imitation.replay_imitation(robot, rm, tr.qpos, q_ref, rows, metrics))
     metrics["robot"] = robot.name
     scored = coarse[coarse >= min(n_settle, T - 1)]
     metrics["balance"] = "none" if bp is None else "cart-table"
