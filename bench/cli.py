@@ -143,12 +143,15 @@ def replay(
     balance: Annotated[
         Balance, typer.Option("--balance", help="Legs: held standing, or moving the pelvis (seed's ZMP control).")
     ] = Balance.none,
+    clip: Annotated[
+        Path | None, typer.Option("--clip", help="The clip to draw beside the robot (default: the motion's own).")
+    ] = None,
     json: JsonOpt = False,
 ) -> None:
     """Replay a motion in MuJoCo under PD control within the torque limits, and score it."""
     from bench.commands.replay import replay as run
 
-    run(file, robot, format.value, fps, rrd, json, balance.value)
+    run(file, robot, format.value, fps, rrd, json, balance.value, clip=clip)
 
 
 @app.command()

@@ -97,6 +97,7 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
         solve_time_s=run.result.solve_time_s,
         solver_log=run.result.log,
         sigma=run.problem.sigma,
+        clip_path=str(Path(run.human.path).resolve()),  # lets a standalone `replay` draw the human
         plan=dict(run.record["plan"]),
         fidelity=dict(run.record["fidelity"]),
         versions=_versions(),

@@ -75,15 +75,47 @@ def test_medians_worst_cases_and_counts():
 
 def test_formats():
     groups = compare_table(_table(), "method")
-    md = format_table(groups, "method", "md").splitlines()
-    assert md[0].startswith("| method | runs | ok |") and len(md) == 4
-    assert "| alm | 3 | 2 | 1 | 0 | 0 | 0.9 / 1.3 |" in md[2]
-    assert "20 / -10" in md[2]  # ZMP margin in mm
-    assert "| 33% |" in md[2]
+    text = format_table(groups, "method", "md")
+    md = text.splitlines()
+    assert md[0].startswith("**Plans") and md[2].startswith("| method | runs | ok |")
+    plan_rows = [line for line in md if line.startswith("| alm |")]
+    assert len(plan_rows) == 3  # one row in each of the three tables
+    assert "| alm | 3 | 2 | 1 | 0 | 0 | 0.9 / 1.3 |" in plan_rows[0]
+    assert "20 / -10" in plan_rows[2]  # ZMP margin in mm, replay table
+    assert "| 33% |" in plan_rows[2]
+    assert sum(line.startswith("Legend: ") for line in md) == 3
+    assert "self distance" not in text  # no run has the self-collision fields: no column
     obj = json.loads(format_table(groups, "method", "json"))
     assert obj["by"] == "method" and obj["groups"][0]["tracking_rmse_rad_median"] is None
     csv = format_table(groups, "method", "csv").splitlines()
     assert csv[0].startswith("method,runs,ok,not_converged,infeasible,failed,torque_ratio_median")
+
+
+def test_new_columns_within_limits_reasons_and_the_sentinel():
+    rows = []
+    for i, (within, reason, zmp) in enumerate([(True, "", 0.02), (False, "tipped_forward", -1.0), (False, "", 0.01)]):
+        rows.append(
+            {
+                "clip": f"c{i}",
+                "robot": "g1",
+                "method": "sequential",
+                "status": "ok",
+                "error": "",
+                "run_key": f"s{i}",
+                "plan_within_limits": within,
+                "plan_min_self_distance_m": 0.004 * (i + 1),
+                "sim_fell": bool(reason),
+                "sim_fall_reason": reason,
+                "sim_min_zmp_margin_m": zmp,  # -1.0: an old row's no-support sentinel
+            }
+        )
+    (g,) = compare_table(results.to_frame(rows), "method")
+    assert g["within_limits"] == pytest.approx(1 / 3)
+    assert g["fall_reasons"] == "tipped_forward 1"
+    assert g["zmp_margin_m_worst"] == pytest.approx(0.01) and g["zmp_margin_m_median"] == pytest.approx(0.015)
+    md = format_table([g], "method", "md")
+    assert "self distance mm (med / worst)" in md and "| 8 / 4 |" in md
+    assert "| 33% |" in md and "tipped_forward 1" in md
 
 
 def test_compare_command(tmp_path, capsys):

@@ -36,8 +36,15 @@ def test_json_fields_and_motion_file(clips_dir, tmp_path, capsys):
     assert out.count("\n") == 1
     rec = json.loads(out)
     assert set(rec) == FIELDS
-    assert set(rec["plan"]) == {"max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad"}
-    assert set(rec["fidelity"]) == {"joint_rmse_rad", "keypoint_rmse_m"}
+    assert {"max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad", "within_limits"} <= set(rec["plan"])
+    assert {"joint_rmse_rad", "keypoint_rmse_m", "mpjpe_g_mm", "mpjpe_l_mm", "mpjpe_pa_mm"} <= set(rec["fidelity"])
+    p = rec["plan"]
+    assert p["within_limits"] == (
+        p["max_velocity_ratio"] <= 1.005 and p["max_torque_ratio"] <= 1.005 and p["max_position_violation_rad"] <= 1e-6
+    )
+    f = rec["fidelity"]
+    assert f["mpjpe_pa_mm"] <= f["mpjpe_l_mm"] == pytest.approx(f["mpjpe_g_mm"])  # pelvis frame: l = g
+    assert f["mpjpe_g_mm"] <= 1e3 * f["keypoint_rmse_m"] + 1e-9  # a mean is at most the RMS
     assert rec["status"] == "ok" and rec["error"] == ""
     assert rec["clip"] == CLIP.removesuffix(".bvh") and rec["robot"] == "g1" and rec["method"] == "kinematic"
     assert rec["time_stretch"] == pytest.approx(1.0)
@@ -110,3 +117,4 @@ def test_a_failing_method_is_a_failed_run_not_a_crash(clips_dir, monkeypatch, ca
     rec = json.loads(out)
     assert rec["status"] == "failed" and rec["error"] and "\n" not in rec["error"]
     assert rec["plan"]["max_torque_ratio"] is None  # NaN -> null
+    assert rec["plan"]["within_limits"] is None

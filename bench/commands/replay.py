@@ -3,8 +3,9 @@
 `replay` imports the motion (any format, bench.importers), replays it in MuJoCo on the robot
 standing on the floor (bench.replay: PD + feed-forward within the torque limits, 1 kHz) and prints
 the CONTRACT `replay --json` fields first, then the extras (per-joint torque figures, what the
-torque and hand figures include, the import). `--rrd FILE` writes the rerun recording; when the
-motion names a clip found on the clip search path, the human skeleton is drawn beside the robot.
+torque and hand figures include, the import). `--rrd FILE` writes the rerun recording with the
+human skeleton beside the robot when the clip can be found: `--clip FILE`, else the clip path
+stored in the motion file's meta, else the motion's clip name on the clip search path.
 """
 
 from __future__ import annotations
@@ -21,13 +22,16 @@ from bench.errors import BadInput
 
 CONTRACT_KEYS = (
     "fell",
+    "fall_time_s",
     "min_zmp_margin_m",
+    "no_support_fraction",
     "zmp_outside_fraction",
     "max_torque_demand_ratio",
     "torque_saturation_fraction",
     "joint_rmse_rad",
     "hand_error_m",
     "self_collision_steps",
+    "success",
     "sim_time_s",
     "wall_time_s",
 )
@@ -41,8 +45,9 @@ def replay(
     rrd: Path | None,
     as_json: bool,
     balance: str = "none",
+    clip: Path | None = None,
 ) -> None:
-    emit(replay_file(file, robot, format, fps, rrd, balance), as_json, _text)
+    emit(replay_file(file, robot, format, fps, rrd, balance, clip=clip), as_json, _text)
 
 
 def _import(file: Path, robot: str | None, format: str, fps: float | None) -> tuple[Any, dict[str, Any]]:
@@ -71,6 +76,34 @@ def find_clip(clip: str) -> Path | None:
     return None
 
 
+def clip_of(motion: Any, clip: Path | None = None) -> Path | None:
+    """The clip to draw beside a motion: `--clip`, else the clip path stored in the motion file's
+    meta (bench.pipeline writes it) when that file exists, else the motion's clip name looked up
+    on the clip search path."""
+    if clip is not None:
+        return Path(clip)
+    stored = (getattr(motion, "meta", None) or {}).get("clip_path")
+    if isinstance(stored, str) and stored and Path(stored).is_file():
+        return Path(stored)
+    return find_clip(motion.clip)
+
+
+def _human(clip: Path | None, motion: Any) -> Any:
+    """The HumanMotion to draw (None when no clip is found or it cannot be read, unless the
+    user named it with --clip: then a bad clip is bad input)."""
+    from bench.clips import load_clip
+
+    path = clip_of(motion, clip)
+    if path is None:
+        return None
+    try:
+        return load_clip(path)
+    except BadInput:
+        if clip is not None:
+            raise
+        return None
+
+
 def replay_file(
     file: Path,
     robot: str | None = None,
@@ -78,6 +111,7 @@ def replay_file(
     fps: float | None = None,
     rrd: Path | None = None,
     balance: str = "none",
+    clip: Path | None = None,
 ) -> dict[str, Any]:
     from bench.replay import replay as run
     from bench.robots import load_robot
@@ -89,15 +123,10 @@ def replay_file(
         raise BadInput("the motion names no robot: give --robot", file)
     rob = load_robot(name)
     human = None
+    if clip is not None and not Path(clip).is_file():
+        raise BadInput("no such clip file (--clip)", clip)
     if rrd is not None:
-        clip = find_clip(motion.clip)
-        if clip is not None:
-            try:
-                from bench.clips import load_clip
-
-                human = load_clip(clip)
-            except BadInput:
-                human = None
+        human = _human(clip, motion)
     result = run(rob, motion, human=human, rrd_path=None if rrd is None else str(rrd), balance=balance)
     m = result.metrics
     out = {k: m[k] for k in CONTRACT_KEYS}
@@ -114,6 +143,8 @@ def _text(obj: dict[str, Any]) -> str:
 
     lines = [f"replay of {obj['import'].get('file', '')} on {obj.get('robot', '')}"]
     lines += [f"  {k}: {num(obj[k])}" for k in CONTRACT_KEYS]
+    if obj.get("fell"):
+        lines.append(f"  fell: {obj.get('fall_reason') or '?'} at {num(obj.get('fall_time_s'))} s into the motion")
     worst = sorted(obj["max_torque_demand_ratio_per_joint"].items(), key=lambda kv: -kv[1])[:3]
     lines.append("  worst torque demand: " + ", ".join(f"{j} {r:.3g}" for j, r in worst))
     lines.append(f"  real-time factor: {obj['real_time_factor']:.1f}x")
