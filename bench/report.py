@@ -8,6 +8,7 @@ that cannot be drawn is listed in the summary with the reason, and the rest go o
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from pathlib import Path
@@ -17,10 +18,18 @@ import numpy as np
 import pandas as pd
 
 from bench.compare import compare_table, format_table
+from bench.metrics import NO_SUPPORT_MARGIN_M
 from bench.results import write_atomic
 
 FIG2_CLIP = "cmu_02_05"
 FIG2_ROBOT = "talos"
+REPORT_KEYS = ("fig2_clip", "fig2_robot", "fig2_joint")
+
+
+def report_settings(meta: dict[str, Any]) -> dict[str, str]:
+    """The suite's `[report]` table (fig2_clip, fig2_robot, fig2_joint), as strings."""
+    raw = ((meta or {}).get("suite") or {}).get("report") or {}
+    return {k: str(raw[k]) for k in REPORT_KEYS if isinstance(raw, dict) and raw.get(k)}
 
 
 def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None = None) -> Path:
@@ -30,11 +39,12 @@ def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None
     plots_dir.mkdir(parents=True, exist_ok=True)
     made: list[tuple[str, str]] = []  # (title, relative path)
     missing: list[str] = []
+    settings = report_settings(meta)
     for title, fn in (
         ("Torque ratio per method (plan check)", plot_torque_ratio),
         ("ZMP margin over time", plot_zmp_margin),
-        ("Seed Fig. 2: right elbow of the boxing clip (cmu_02_05 on talos), alm", plot_fig2),
-        ("Right elbow of the boxing clip, every method", plot_elbow_methods),
+        ("Seed Fig. 2", functools.partial(plot_fig2, settings=settings)),
+        ("Fig. 2's joint, every method", functools.partial(plot_elbow_methods, settings=settings)),
         ("Seed Fig. 3: replay snapshots", plot_snapshots),
     ):
         try:
@@ -42,6 +52,8 @@ def write_report(out_dir: Path, table: pd.DataFrame, meta: dict[str, Any] | None
         except Exception as exc:  # noqa: BLE001 - a plot must not cost the report
             missing.append(f"{title}: {type(exc).__name__}: {exc}")
             continue
+        if isinstance(path, tuple):  # (path, caption from the data)
+            path, title = path
         if isinstance(path, str) and path.startswith("skip:"):
             missing.append(f"{title}: {path[5:].strip()}")
         elif path:
@@ -81,9 +93,11 @@ def summary_markdown(
     lines += [
         "",
         "Ratios are max |value| / limit over joints and time (plan check: 1 kHz pinocchio RNEA of the "
-        "planned trajectory; > 1 breaks a limit). ZMP margin: signed distance of the simulated ZMP to the "
-        "support polygon edge, + inside, worst over the replay. Tracking RMSE: simulated vs planned joints. "
-        "Fidelity: planned motion vs the human reference. Each cell: median / worst over the runs.",
+        "planned trajectory; > 1 breaks a limit; *within limits* is the share of plans inside them at the "
+        "stated tolerance, beside the solver's status). Imitation: the field's metrics (SMPLSim mpjpe_g/l/pa, "
+        "vel_dist, accel_dist; normalised jerk) of the plan against the scaled human keypoints. Replay: "
+        "scored up to a fall; ZMP margins over the samples with support only (the share without is its own "
+        "column). Each table has its legend under it. Each cell: median / worst over the runs.",
         "",
         "## By method",
         "",
@@ -179,30 +193,49 @@ def _pick_clip(table: pd.DataFrame) -> tuple[str, str] | None:
 
 
 def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
+    """The measured ZMP margin of every method on one clip, from the start of the motion (the
+    settling is negative time); samples without support are gaps, marked under the curves; a
+    cross where a replay fell."""
     pick = _pick_clip(table)
     if pick is None:
         return "skip: no run saved replay time series"
     clip, robot = pick
     plt = _pyplot()
     part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
-    fig, ax = plt.subplots(figsize=(8, 3.6))
-    drawn = 0
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    drawn, marks = 0, []
     for _, r in part.iterrows():
         rel = r.get("series_path")
         if not isinstance(rel, str) or not rel or not (out_dir / rel).is_file():
             continue
         with np.load(out_dir / rel) as f:
-            t, margin = f["times"], f["zmp_margin_m"]
-        ax.plot(t, 1000 * margin, lw=1, label=str(r["method"]))
+            t, margin = f["times"], np.asarray(f["zmp_margin_m"], dtype=float)
+            settle = float(f["settle_s"]) if "settle_s" in f.files else 0.0
+        t = t - settle
+        margin = np.where(margin == NO_SUPPORT_MARGIN_M, np.nan, margin)  # older series: the sentinel
+        (line,) = ax.plot(t, 1000 * margin, lw=1, label=str(r["method"]))
+        gaps = (t >= 0.0) & ~np.isfinite(margin)
+        marks.append((t[gaps], line.get_color()))
+        fall = r.get("sim_fall_time_s")
+        if _finite(fall):
+            ax.plot([fall], [_at(t, 1000 * margin, fall)], "x", color=line.get_color(), ms=9, mew=2)
         drawn += 1
     if not drawn:
         plt.close(fig)
         return "skip: the time series files are missing"
+    lo = ax.get_ylim()[0]
+    for k, (tg, color) in enumerate(marks):
+        if len(tg):
+            ax.plot(tg, np.full(len(tg), lo - 3 * (k + 1)), "|", color=color, ms=6)
+    if any(len(tg) for tg, _ in marks):
+        ax.plot([], [], "|", color="k", label="no support (no ZMP)")
+    ax.plot([], [], "x", color="k", label="fell")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("replay time (s)")
+    ax.axvline(0.0, color="0.5", lw=0.8, ls=":")
+    ax.set_xlabel("time from the start of the motion (s; < 0: settling)")
     ax.set_ylabel("ZMP margin (mm, + inside)")
-    ax.set_title(f"ZMP margin, {clip} on {robot}")
-    ax.legend(fontsize=8)
+    ax.set_title(f"Measured ZMP margin, {clip} on {robot} (gaps: no foot pushing on the floor)", fontsize=10)
+    ax.legend(fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path = plots_dir / f"zmp_margin_{clip}_{robot}.png"
@@ -211,16 +244,27 @@ def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path
     return path
 
 
+def _at(t: np.ndarray, y: np.ndarray, when: float) -> float:
+    """y at the last finite sample at or before `when` (where a fall mark sits on its curve)."""
+    ok = np.isfinite(y) & (t <= when)
+    return float(y[ok][-1]) if ok.any() else 0.0
+
+
 BOXING_HINTS = ("cmu_02_05", "punch", "jab", "box")
-ELBOW = {"talos": "arm_right_4_joint"}  # robots whose elbow is not named *right*elbow*
 
 
-def _boxing_clip(table: pd.DataFrame, need: str = "motion_path") -> tuple[str, str] | None:
-    """The clip x robot for Fig. 2: cmu_02_05 on talos, else another boxing-like clip, talos first."""
+def _boxing_clip(
+    table: pd.DataFrame, need: str = "motion_path", settings: dict[str, str] | None = None
+) -> tuple[str, str] | None:
+    """The clip x robot for Fig. 2: the suite's `[report] fig2_clip` / `fig2_robot` when given,
+    else cmu_02_05 on talos, else another boxing-like clip, talos first."""
+    settings = settings or {}
     clips = list(dict.fromkeys(str(c) for c in table["clip"]))
     robots = list(dict.fromkeys(str(r) for r in table["robot"]))
-    robots = sorted(robots, key=lambda r: r != FIG2_ROBOT)
-    for hint in BOXING_HINTS:
+    first = settings.get("fig2_robot", FIG2_ROBOT)
+    robots = sorted(robots, key=lambda r: r != first)
+    hints = ((settings["fig2_clip"],) if settings.get("fig2_clip") else ()) + BOXING_HINTS
+    for hint in hints:
         for clip in clips:
             if hint in clip.lower():
                 for robot in robots:
@@ -230,69 +274,54 @@ def _boxing_clip(table: pd.DataFrame, need: str = "motion_path") -> tuple[str, s
     return None
 
 
-def _elbow(joint_names: list[str], robot: str) -> str | None:
-    if robot in ELBOW and ELBOW[robot] in joint_names:
-        return ELBOW[robot]
-    hits = [j for j in joint_names if "right" in j and "elbow" in j]
-    return hits[0] if hits else None
+def plot_elbow_methods(
+    out_dir: Path, table: pd.DataFrame, plots_dir: Path, settings: dict[str, str] | None = None
+) -> tuple[Path, str] | str:
+    """Fig. 2's joint for every method at once (bench.figures.choose_joint: by the motion range of
+    the human reference, or the suite's `fig2_joint`): human reference vs each method's plan
+    (re-timed where the method re-times), with the limits; the caption from the data."""
+    from bench import figures
+    from bench.motion import load_motion
 
-
-def plot_elbow_methods(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
-    """Fig. 2's joint for every method at once: the right elbow of the boxing clip, human
-    reference vs each method's plan (re-timed where the method re-times), with the limits."""
+    settings = settings or {}
     if "motion_path" not in table.columns:
         return "skip: no motion files"
-    pick = _boxing_clip(table)
+    pick = _boxing_clip(table, settings=settings)
     if pick is None:
         return f"skip: no boxing-like clip ({FIG2_CLIP}, or a name with punch/jab/box) with a motion in this run"
     clip, robot = pick
     part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot)]
-    from bench.motion import load_motion
-
-    plt = _pyplot()
-    fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
-    drawn_ref = False
-    joint = None
+    loaded = []
     for _, r in part.iterrows():
         rel = r.get("motion_path")
-        if not isinstance(rel, str) or not (out_dir / rel).is_file():
+        if isinstance(rel, str) and (out_dir / rel).is_file():
+            loaded.append((r, *load_motion(out_dir / rel)))
+    with_ref = [(r, m, raw) for r, m, raw in loaded if "reference_q" in raw and np.isfinite(raw["reference_q"]).all()]
+    if not with_ref:
+        return "skip: no motion file with its human reference"
+    r0, m0, raw0 = with_ref[0]
+    choice = figures.choose_joint(m0.joint_names, raw0["reference_q"], robot, settings.get("fig2_joint"))
+    joint, j = choice.joint, list(m0.joint_names).index(choice.joint)
+    plt = _pyplot()
+    fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(8, 5.6), sharex=True)
+    ref = raw0["reference_q"][:, j]
+    t_ref = np.linspace(0.0, float(r0.get("clip_duration_s") or m0.duration_s), len(ref))
+    ax_q.plot(t_ref, ref, color="k", lw=1.2, ls=":", label="human reference (clip timing)")
+    ax_v.plot(t_ref, np.gradient(ref, t_ref), color="k", lw=1.0, ls=":")
+    for r, motion, _ in loaded:
+        if joint not in motion.joint_names:
             continue
-        motion, raw = load_motion(out_dir / rel)
-        names = list(motion.joint_names)
-        joint = joint or _elbow(names, robot)
-        if joint is None or joint not in names:
-            continue
-        j = names.index(joint)
-        if not drawn_ref and "reference_q" in raw and np.isfinite(raw["reference_q"][:, j]).all():
-            ref = raw["reference_q"][:, j]
-            t_ref = np.linspace(0.0, float(r.get("clip_duration_s") or motion.duration_s), len(ref))
-            ax_q.plot(t_ref, ref, color="k", lw=1.2, ls=":", label="human reference (clip timing)")
-            ax_v.plot(t_ref, np.gradient(ref, t_ref), color="k", lw=1.0, ls=":")
-            drawn_ref = True
+        k = list(motion.joint_names).index(joint)
         t = np.linspace(motion.t_start, motion.t_end, 3000)
-        s = motion.sample(t)
-        ax_q.plot(t - motion.t_start, s.q[:, j], lw=1.1, label=str(r["method"]))
-        ax_v.plot(t - motion.t_start, s.qd[:, j], lw=1.0)
-    if joint is None:
-        plt.close(fig)
-        return "skip: no right-elbow joint in the motion files"
-    try:
-        from bench.robots import load_robot
-
-        rb = load_robot(robot)
-        k = list(rb.upper_joint_names).index(joint)
-        for ax, lo, hi in (
-            (ax_q, rb.limits.q_min[k], rb.limits.q_max[k]),
-            (ax_v, -rb.limits.qd_max[k], rb.limits.qd_max[k]),
-        ):
-            for v in (lo, hi):
-                ax.axhline(float(v), color="tab:red", lw=0.8, ls="--")
-    except Exception:  # noqa: BLE001 - limits are a bonus on this plot
-        pass
+        sm = motion.sample(t)
+        ax_q.plot(t - motion.t_start, sm.q[:, k], lw=1.1, label=str(r["method"]))
+        ax_v.plot(t - motion.t_start, sm.qd[:, k], lw=1.0)
+    _draw_limits(robot, joint, ax_q, ax_v)
     ax_q.set_ylabel(f"{joint} (rad)")
     ax_v.set_ylabel("velocity (rad/s)")
     ax_v.set_xlabel("time (s)")
-    ax_q.set_title(f"Right elbow, {clip} on {robot} (dashed red: limits)")
+    title = f"{joint} ({choice.why}; range {choice.range_rad:.2f} rad), {clip} on {robot}, every method"
+    ax_q.set_title(title + "\n(dashed red: limits)", fontsize=9)
     ax_q.legend(fontsize=8, loc="best")
     for ax in (ax_q, ax_v):
         ax.grid(alpha=0.3)
@@ -300,16 +329,36 @@ def plot_elbow_methods(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> P
     path = plots_dir / f"elbow_{clip}_{robot}.png"
     _save(fig, path)
     plt.close(fig)
-    return path
+    return path, title
 
 
-def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
-    """The seed's Fig. 2 (bench.figures.fig2) for the alm run of the boxing clip: q_c on the
-    clip's time, re-timed, and the optimised q, with the limits."""
+def _draw_limits(robot: str, joint: str, ax_q: Any, ax_v: Any) -> None:
+    try:
+        from bench.robots import load_robot
+
+        rb = load_robot(robot)
+        k = list(rb.upper_joint_names).index(joint)
+    except Exception:  # noqa: BLE001 - limits are a bonus on this plot
+        return
+    for ax, lo, hi in (
+        (ax_q, rb.limits.q_min[k], rb.limits.q_max[k]),
+        (ax_v, -rb.limits.qd_max[k], rb.limits.qd_max[k]),
+    ):
+        for v in (lo, hi):
+            ax.axhline(float(v), color="tab:red", lw=0.8, ls="--")
+
+
+def plot_fig2(
+    out_dir: Path, table: pd.DataFrame, plots_dir: Path, settings: dict[str, str] | None = None
+) -> tuple[Path, str] | str:
+    """The seed's Fig. 2 (bench.figures.fig2) for the alm run of the boxing clip (or the suite's
+    `[report] fig2_clip`): q_c on the clip's time, re-timed, and the optimised q, with the limits,
+    for the joint chosen by motion range (or `fig2_joint`); captioned from the data."""
     from bench import figures
 
+    settings = settings or {}
     alm = table[table["method"].astype(str) == "alm"] if "motion_path" in table.columns else table.iloc[0:0]
-    pick = _boxing_clip(alm) if len(alm) else None
+    pick = _boxing_clip(alm, settings=settings) if len(alm) else None
     if pick is None:
         return f"skip: no alm run of a boxing-like clip ({FIG2_CLIP}) with a motion"
     clip, robot = pick
@@ -321,8 +370,10 @@ def plot_fig2(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str
 
     motion, _ = load_motion(out_dir / str(row["motion_path"]))
     problem = build_problem(load_clip(Path(str(row["clip_path"]))), load_robot(robot))
+    choice = figures.choose_joint(problem.joint_names, problem.q_ref, problem.robot, settings.get("fig2_joint"))
     path = plots_dir / f"fig2_{clip}_{robot}.png"
-    return Path(figures.fig2(problem, motion, path))
+    figures.fig2(problem, motion, path, joint=choice.joint)
+    return path, figures.caption(problem, motion, choice)
 
 
 def plot_snapshots(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:

@@ -116,6 +116,9 @@ def _external(job: Job) -> dict[str, Any]:
         "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
     }
     row.update(_prefixed("plan", plan))
+    from bench.verdict import within_limits
+
+    row["plan_within_limits"] = within_limits(plan)
     # Fidelity needs q(t_n) for the clip's frames: only when the file keeps the clip's timing
     # (duration within 5%), comparing at the clip's frame times from the file's start.
     if clip_s > 0 and abs(motion.duration_s - clip_s) <= 0.05 * clip_s:
@@ -123,6 +126,9 @@ def _external(job: Job) -> dict[str, Any]:
 
         aligned = replace(motion, frame_times=motion.t_start + np.asarray(problem.times) * motion.duration_s / clip_s)
         row.update(_prefixed("fidelity", fidelity(problem, aligned)))
+        from bench.imitation import plan_imitation
+
+        row.update(_prefixed("fidelity", plan_imitation(problem, aligned)))
     else:
         row.update({"fidelity_joint_rmse_rad": math.nan, "fidelity_keypoint_rmse_m": math.nan})
     row["import_format"] = imported.format

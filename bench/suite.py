@@ -18,6 +18,10 @@ A suite is a TOML file, `bench/suites/<name>.toml` or any user file:
     [replay]                                              # keyword arguments of bench.replay.replay
     hold_s = 1.0                                          # (plus rrd = true|false, timeseries = true|false)
 
+    [report]                                              # what the report's Fig. 2 shows (optional)
+    fig2_clip = "cmu_02_05"                               # default: the boxing clip
+    fig2_joint = "arm_left_4_joint"                       # default: chosen by motion range
+
     [[external]]                                          # motions made by another tool, scored alike
     label = "gmr"
     folder = "../peers/gmr"                               # files matched to clips by name
@@ -47,7 +51,19 @@ from bench.errors import BadInput
 
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
 CLIP_SUFFIXES = (".bvh", ".amc")
-_TOP_KEYS = {"name", "description", "clips", "subfolders", "robots", "methods", "timeout_s", "replay", "external"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "clips",
+    "subfolders",
+    "robots",
+    "methods",
+    "timeout_s",
+    "replay",
+    "external",
+    "report",
+}
+_REPORT_KEYS = {"fig2_clip", "fig2_robot", "fig2_joint"}  # bench.report: which clip, robot, joint Fig. 2 shows
 _EXTERNAL_KEYS = {"label", "folder", "format", "fps", "robots"}
 _FORMATS = ("auto", "npz", "gmr", "csv", "mjlab")
 
@@ -85,6 +101,7 @@ class Suite:
     replay: dict[str, Any] = field(default_factory=dict)
     timeout_s: float = 600.0
     text_sha256: str = ""
+    report: dict[str, str] = field(default_factory=dict)  # [report]: fig2_clip, fig2_robot, fig2_joint
 
     @property
     def base_dir(self) -> Path:
@@ -117,6 +134,7 @@ class Suite:
             ],
             "replay": dict(self.replay),
             "timeout_s": self.timeout_s,
+            "report": dict(self.report),
         }
 
 
@@ -173,6 +191,12 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
     subfolders = data.get("subfolders", False)
     if not isinstance(subfolders, bool):
         raise bad("subfolders must be true or false", "subfolders")
+    report = data.get("report", {})
+    if not isinstance(report, dict) or not all(isinstance(v, str) for v in report.values()):
+        raise bad("[report] must be a table of strings (fig2_clip, fig2_robot, fig2_joint)", "report")
+    if set(report) - _REPORT_KEYS:
+        key = sorted(set(report) - _REPORT_KEYS)[0]
+        raise bad(f"unknown [report] key {key!r} (known: {', '.join(sorted(_REPORT_KEYS))})", key)
     timeout = data.get("timeout_s", 600.0)
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or timeout <= 0:
         raise bad(f"timeout_s must be a positive number of seconds, got {timeout!r}", "timeout_s")
@@ -188,6 +212,7 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
         replay=dict(replay),
         timeout_s=float(timeout),
         text_sha256=sha,
+        report=dict(report),
     )
 
 
