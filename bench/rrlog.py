@@ -9,9 +9,12 @@ Entities (timeline `time`, seconds from the start of the replay):
   world/zmp                        Points3D columns (ZMP / centre of pressure on the floor, 100 Hz)
   world/plan_zmp                   Points3D columns (the plan's rigid-body ZMP, robot standing still, 100 Hz)
   world/support                    LineStrips3D columns (support polygon, 50 Hz)
-  plots/torque_ratio               Scalars: |tau demanded| / tau_max per upper-body joint (200 Hz)
-  plots/q/<joint>                  Scalars: q simulated and q planned, shoulders and elbows (200 Hz)
-  plots/zmp_margin                 Scalars: signed ZMP margin, m (200 Hz)
+  plots/torque_ratio/<chain>       Scalars: |tau demanded| / tau_max per joint of the chain (200 Hz);
+                                   chains: torso_head, left_arm, right_arm (`chains`), one tab each
+  plots/q/<chain>/<joint>          Scalars: q simulated and q planned, shoulders and elbows (200 Hz)
+  plots/zmp_margin                 Scalars: signed ZMP margin over samples with support, m (200 Hz;
+                                   NaN where no foot pushes on the floor)
+  plots/zmp_margin/no_support      SeriesPoints: a mark at -0.09 m for each sample without support
   plots/zmp_margin/plan            Scalars: the plan's rigid-body ZMP margin, m (100 Hz)
 Everything goes through `rr.send_columns` (one call per entity), never per-frame `rr.log`.
 """
@@ -35,22 +38,27 @@ PLOT_HZ = 200.0
 HUMAN_OFFSET_Y = -1.0  # m: the human stands beside the robot, on its right
 
 
-def blueprint() -> rrb.Blueprint:
+def blueprint(chains: tuple[str, ...] = ("torso_head", "left_arm", "right_arm")) -> rrb.Blueprint:
+    """The default layout: the 3-D scene left; right, one tab per chain for the torque ratios and
+    for q (a chain's legend fits its plot; 17+ joints in one plot covered half of it), then the ZMP
+    margin."""
+
+    def tabs(root: str, name: str, of: tuple[str, ...], **kw) -> rrb.Tabs:
+        views = [rrb.TimeSeriesView(origin=f"{root}/{c}", name=f"{name}: {c.replace('_', ' ')}", **kw) for c in of]
+        return rrb.Tabs(*views)
+
+    arms = tuple(c for c in chains if c != "torso_head") or chains
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="robot, human, ZMP and support polygon"),
             rrb.Vertical(
                 # fixed y ranges around what matters (the limit at 1; margins of a few cm): a
-                # 40x spike or a -1 m no-support sample would otherwise flatten the rest
-                rrb.TimeSeriesView(
-                    origin="plots/torque_ratio",
-                    name="|tau demanded| / tau_max",
-                    axis_y=rrb.ScalarAxis(range=(0.0, 1.5)),
-                ),
-                rrb.TimeSeriesView(origin="plots/q", name="q simulated vs planned (shoulders, elbows)"),
+                # 40x spike would otherwise flatten the rest
+                tabs("plots/torque_ratio", "|tau demanded| / tau_max", chains, axis_y=rrb.ScalarAxis(range=(0.0, 1.5))),
+                tabs("plots/q", "q sim vs plan", arms),
                 rrb.TimeSeriesView(
                     origin="plots/zmp_margin",
-                    name="ZMP margin (m, + inside; -1: no support)",
+                    name="ZMP margin (m, + inside; marks: no support)",
                     axis_y=rrb.ScalarAxis(range=(-0.1, 0.15)),
                 ),
             ),
@@ -59,6 +67,22 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed"),
         collapse_panels=False,
     )
+
+
+def chains(robot: Any) -> dict[str, list[str]]:
+    """The upper-body joints per chain, in `upper_joint_names` order: `left_arm` and `right_arm`
+    (a hand's chain minus what the two hands share), `torso_head` (the rest)."""
+    model = robot.upper_model
+    arm: dict[str, set[str]] = {}
+    for side in ("left", "right"):
+        f = model.getFrameId(robot.keypoint_frames[f"{side}_hand"])
+        arm[side] = {model.names[j] for j in model.supports[model.frames[f].parentJoint] if j > 0}
+    shared = arm["left"] & arm["right"]
+    out: dict[str, list[str]] = {"torso_head": [], "left_arm": [], "right_arm": []}
+    for j in robot.upper_joint_names:
+        side = next((s for s in ("left", "right") if j in arm[s] and j not in shared), None)
+        out[f"{side}_arm" if side else "torso_head"].append(j)
+    return {k: v for k, v in out.items() if v}
 
 
 def _every(times: np.ndarray, hz: float) -> np.ndarray:
@@ -152,7 +176,7 @@ def write_replay(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(application_id="mimicbench", recording_id=f"replay-{robot.name}-{path.stem}")
-    rec.save(path, default_blueprint=blueprint())
+    rec.save(path, default_blueprint=blueprint(tuple(chains(robot))))
     try:
         _log_scene(rec, robot, rm, series)
         if human is not None:
@@ -288,37 +312,58 @@ def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
     t = _time(series.times[rows])
     names = list(series.joint_names)
     ratio = np.abs(series.tau_demand[rows]) / series.tau_limit
-    rec.log("plots/torque_ratio", rr.SeriesLines(names=names), static=True)
-    rec.send_columns(
-        "plots/torque_ratio",
-        indexes=[t],
-        columns=rr.Scalars.columns(scalars=ratio.reshape(-1)).partition([len(names)] * len(rows)),
-    )
-    rec.log("plots/torque_ratio/limit", rr.SeriesLines(names=["limit"], colors=[[0, 0, 0]]), static=True)
-    rec.send_columns(
-        "plots/torque_ratio/limit",
-        indexes=[_time(series.times[[0, -1]])],
-        columns=rr.Scalars.columns(scalars=[1.0, 1.0]),
-    )
-    for j in _arm_joints(robot):
-        if j not in names:
+    ends = _time(series.times[[0, -1]])
+    arm_joints = set(_arm_joints(robot))
+    for chain, joints in chains(robot).items():
+        cols = [names.index(j) for j in joints if j in names]
+        if not cols:
             continue
-        k = names.index(j)
-        both = np.column_stack([series.q[rows, k], series.q_ref[rows, k]])
-        rec.log(f"plots/q/{j}", rr.SeriesLines(names=[f"{j} sim", f"{j} plan"]), static=True)
+        root = f"plots/torque_ratio/{chain}"
+        rec.log(root, rr.SeriesLines(names=[names[k] for k in cols]), static=True)
         rec.send_columns(
-            f"plots/q/{j}",
+            root,
             indexes=[t],
-            columns=rr.Scalars.columns(scalars=both.reshape(-1)).partition([2] * len(rows)),
+            columns=rr.Scalars.columns(scalars=ratio[:, cols].reshape(-1)).partition([len(cols)] * len(rows)),
         )
+        rec.log(f"{root}/limit", rr.SeriesLines(names=["limit"], colors=[[0, 0, 0]]), static=True)
+        rec.send_columns(f"{root}/limit", indexes=[ends], columns=rr.Scalars.columns(scalars=[1.0, 1.0]))
+        for k in cols:
+            j = names[k]
+            if j not in arm_joints:
+                continue
+            both = np.column_stack([series.q[rows, k], series.q_ref[rows, k]])
+            rec.log(f"plots/q/{chain}/{j}", rr.SeriesLines(names=[f"{j} sim", f"{j} plan"]), static=True)
+            rec.send_columns(
+                f"plots/q/{chain}/{j}",
+                indexes=[t],
+                columns=rr.Scalars.columns(scalars=both.reshape(-1)).partition([2] * len(rows)),
+            )
+    _log_margins(rec, series, rows)
+
+
+def _log_margins(rec: rr.RecordingStream, series: Any, rows: np.ndarray) -> None:
+    """The measured margin (NaN where there is no support: a gap, never the -1 m sentinel), a
+    mark at the bottom of the plot for each sample without support, and the plan's margin."""
     margin = series.zmp_margin_m[rows]
-    ok = np.isfinite(margin)
+    scored = series.times[rows] >= series.settle_s
     rec.log("plots/zmp_margin", rr.SeriesLines(names=["ZMP margin (measured)"], colors=[[40, 160, 60]]), static=True)
-    if ok.any():
+    if scored.any():
         rec.send_columns(
             "plots/zmp_margin",
-            indexes=[_time(series.times[rows][ok])],
-            columns=rr.Scalars.columns(scalars=margin[ok]),
+            indexes=[_time(series.times[rows][scored])],
+            columns=rr.Scalars.columns(scalars=margin[scored]),
+        )
+    gaps = scored & ~np.isfinite(margin)
+    if gaps.any():
+        rec.log(
+            "plots/zmp_margin/no_support",
+            rr.SeriesPoints(names=["no support (no foot pushing)"], colors=[[220, 40, 40]], marker_sizes=[3.0]),
+            static=True,
+        )
+        rec.send_columns(
+            "plots/zmp_margin/no_support",
+            indexes=[_time(series.times[rows][gaps])],
+            columns=rr.Scalars.columns(scalars=np.full(int(gaps.sum()), -0.09)),
         )
     if series.plan_zmp_margin_m is not None and len(series.plan_zmp_margin_m):
         pm = np.clip(series.plan_zmp_margin_m, -1.0, None)  # a plan 80 m out would flatten the plot

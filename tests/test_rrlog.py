@@ -49,11 +49,13 @@ def test_rrd_holds_the_entities(recording):
         "/world/plan_zmp",
         "/world/support",
         "/world/floor",
-        "/plots/torque_ratio",
+        "/plots/torque_ratio/left_arm",
+        "/plots/torque_ratio/right_arm",
+        "/plots/torque_ratio/torso_head",
         "/plots/zmp_margin",
         "/plots/zmp_margin/plan",
-        "/plots/q/left_elbow_joint",
-        "/plots/q/right_shoulder_pitch_joint",
+        "/plots/q/left_arm/left_elbow_joint",
+        "/plots/q/right_arm/right_shoulder_pitch_joint",
     ):
         assert e in entities, e
     meshes = [e for e in entities if e.startswith("/world/robot/") and "/mesh" in e]
@@ -64,6 +66,18 @@ def test_rrd_holds_the_entities(recording):
     line = next(ln for ln in summary.splitlines() if ln.startswith(f"/world/robot/{robot.pelvis} ") and "time" in ln)
     assert "rows=150" in line
     assert result.metrics["log_wall_time_s"] > 0
+
+
+def test_joints_are_grouped_per_chain_so_legends_fit(recording):
+    from bench.rrlog import chains
+
+    _, _, robot = recording
+    groups = chains(robot)
+    assert set(groups) == {"torso_head", "left_arm", "right_arm"}
+    assert sorted(j for js in groups.values() for j in js) == sorted(robot.upper_joint_names)
+    assert all(j.startswith("left_") for j in groups["left_arm"]) and "left_elbow_joint" in groups["left_arm"]
+    assert all(j.startswith("right_") for j in groups["right_arm"])
+    assert max(len(js) for js in groups.values()) <= 7  # was one legend of every upper-body joint
 
 
 @pytest.mark.skipif(RERUN is None, reason="no rerun command")
