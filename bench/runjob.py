@@ -205,7 +205,7 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
         tmp.parent.mkdir(parents=True, exist_ok=True)
     result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
     for key, value in dict(result.metrics).items():
-        if isinstance(value, str) or key == "robot":  # descriptions, not metrics
+        if (isinstance(value, str) and key != "fall_reason") or key == "robot":  # descriptions, not metrics
             continue
         row[f"sim_{key}"] = _cell(value)
     written = Path(result.rrd_path) if getattr(result, "rrd_path", None) else tmp

@@ -69,12 +69,9 @@ def main() -> int:
         "",
         f"Regenerate with `python benchmarks/reference_results.py --suite {args.suite} --out FRESH_DIR` "
         f"(it runs `mimicbench run --suite {args.suite} --clips ../shared/clips --out FRESH_DIR`, then writes this "
-        "file). Columns: plan-check torque and velocity ratios (max |value| / limit, > 1 breaks a limit), "
-        "the plan's rigid-body ZMP margin (mm, the commanded motion with the legs standing still or moved by "
-        "the balance: < 0 asks the floor for a moment outside the soles), "
-        "the replay's worst signed ZMP margin (mm, + inside the support polygon), fall rate, tracking RMSE "
-        "(simulated vs planned joints), fidelity (plan vs human reference), time stretch (motion / clip "
-        "duration), solve time; each cell median / worst.",
+        "file). Each grouping has three tables (plans: the 1 kHz plan check and the share of plans within "
+        "limits; imitation: the field's metrics of the plan against the human; replay: scored up to a fall, "
+        "ZMP margins over samples with support only), each with its legend under it; each cell median / worst.",
         "",
         "## By method, all robots",
         "",
