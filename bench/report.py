@@ -194,8 +194,8 @@ def _pick_clip(table: pd.DataFrame) -> tuple[str, str] | None:
 
 def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path | str:
     """The measured ZMP margin of every method on one clip, from the start of the motion (the
-    settling is negative time); samples without support are gaps, marked under the curves; a
-    cross where a replay fell."""
+    settling is negative time) to the end or the fall (a cross: the samples after it are not
+    scored); samples without support are gaps, marked under the curves."""
     pick = _pick_clip(table)
     if pick is None:
         return "skip: no run saved replay time series"
@@ -213,10 +213,11 @@ def plot_zmp_margin(out_dir: Path, table: pd.DataFrame, plots_dir: Path) -> Path
             settle = float(f["settle_s"]) if "settle_s" in f.files else 0.0
         t = t - settle
         margin = np.where(margin == NO_SUPPORT_MARGIN_M, np.nan, margin)  # older series: the sentinel
-        (line,) = ax.plot(t, 1000 * margin, lw=1, label=str(r["method"]))
-        gaps = (t >= 0.0) & ~np.isfinite(margin)
-        marks.append((t[gaps], line.get_color()))
         fall = r.get("sim_fall_time_s")
+        scored = t <= fall if _finite(fall) else np.ones(len(t), bool)  # scored up to the fall, as the tables
+        (line,) = ax.plot(t[scored], 1000 * margin[scored], lw=1, label=str(r["method"]))
+        gaps = scored & (t >= 0.0) & ~np.isfinite(margin)
+        marks.append((t[gaps], line.get_color()))
         if _finite(fall):
             ax.plot([fall], [_at(t, 1000 * margin, fall)], "x", color=line.get_color(), ms=9, mew=2)
         drawn += 1
@@ -321,7 +322,7 @@ def plot_elbow_methods(
     ax_v.set_ylabel("velocity (rad/s)")
     ax_v.set_xlabel("time (s)")
     title = f"{joint} ({choice.why}; range {choice.range_rad:.2f} rad), {clip} on {robot}, every method"
-    ax_q.set_title(title + "\n(dashed red: limits)", fontsize=9)
+    ax_q.set_title(f"{joint} ({choice.why}; range {choice.range_rad:.2f} rad)\n{clip} on {robot} (dashed red: limits)")
     ax_q.legend(fontsize=8, loc="best")
     for ax in (ax_q, ax_v):
         ax.grid(alpha=0.3)
@@ -372,7 +373,7 @@ def plot_fig2(
     problem = build_problem(load_clip(Path(str(row["clip_path"]))), load_robot(robot))
     choice = figures.choose_joint(problem.joint_names, problem.q_ref, problem.robot, settings.get("fig2_joint"))
     path = plots_dir / f"fig2_{clip}_{robot}.png"
-    figures.fig2(problem, motion, path, joint=choice.joint)
+    figures.fig2(problem, motion, path, joint=settings.get("fig2_joint"))  # chooses as above
     return path, figures.caption(problem, motion, choice)
 
 
