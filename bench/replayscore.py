@@ -123,6 +123,14 @@ def _rotation(wxyz: np.ndarray) -> np.ndarray:
     )
 
 
+def _torque(demand: np.ndarray, limit: np.ndarray) -> mt.TorqueStats:
+    """bench.metrics.torque_stats, NaN for an empty window (nothing was scored, not 0)."""
+    if len(demand):
+        return mt.torque_stats(demand, limit)
+    nan = np.full(len(limit), np.nan)
+    return mt.TorqueStats(float("nan"), float("nan"), nan, nan)
+
+
 def score_up_to_fall(
     rm: Any,
     tr: Any,
@@ -142,12 +150,12 @@ def score_up_to_fall(
     dt = float(rm.dt)
     a = min(settle_steps, T - 1)
     end = fall_index(tr.times, fall.fell, fall.first_fall_time_s)
-    scored = slice(a, max(end, a + 1))
+    scored = slice(a, max(end, a))  # empty when the robot fell while settling
     feet = tr.foot_found > 0
     support = has_support(zmp_margin.zmp_xy, feet[a:])[: scored.stop - a]
     zs = support_stats(zmp_margin.margin_m[: scored.stop - a], support)
-    torque = mt.torque_stats(tr.tau_demand[scored], rm.tracked_limit)
-    legs = mt.torque_stats(tr.tau_held_demand[scored], rm.held_limit)
+    torque = _torque(tr.tau_demand[scored], rm.tracked_limit)
+    legs = _torque(tr.tau_held_demand[scored], rm.held_limit)
     during = slice(settle_steps, min(settle_steps + motion_steps + 1, T, end))
     q_sim = tr.qpos[:, rm.tracked_qadr]
     self_contacts = (tr.all_found - tr.floor_found)[:end]

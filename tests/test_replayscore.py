@@ -96,6 +96,8 @@ def test_fall_time_is_negative_when_the_robot_falls_while_settling():
     tr = _standing(rm, 2000, qvel0)
     metrics, _ = score(rm, tr, 1500, 400)
     assert metrics["fell"] and metrics["fall_time_s"] < 0.0
+    # nothing after the settling was scored: no figure pretends otherwise
+    assert math.isnan(metrics["min_zmp_margin_m"]) and math.isnan(metrics["max_torque_demand_ratio"])
 
 
 def test_fall_reason_upright_cases_by_hand():
