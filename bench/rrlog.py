@@ -43,8 +43,13 @@ def blueprint(chains: tuple[str, ...] = ("torso_head", "left_arm", "right_arm"))
     for q (a chain's legend fits its plot; 17+ joints in one plot covered half of it), then the ZMP
     margin."""
 
+    legend = rrb.PlotLegend(corner="RightTop")  # short labels (`short_name`), out of the curves' way
+
     def tabs(root: str, name: str, of: tuple[str, ...], **kw) -> rrb.Tabs:
-        views = [rrb.TimeSeriesView(origin=f"{root}/{c}", name=f"{name}: {c.replace('_', ' ')}", **kw) for c in of]
+        views = [
+            rrb.TimeSeriesView(origin=f"{root}/{c}", name=f"{name}: {c.replace('_', ' ')}", plot_legend=legend, **kw)
+            for c in of
+        ]
         return rrb.Tabs(*views)
 
     arms = tuple(c for c in chains if c != "torso_head") or chains
@@ -307,6 +312,15 @@ def _log_human(rec: rr.RecordingStream, robot: Any, series: Any, human: Any, mot
     )
 
 
+def short_name(joint: str) -> str:
+    """A legend label: the joint name without `_joint` and the side its tab already says
+    (`left_elbow_joint` -> `elbow`, `arm_right_4_joint` -> `arm 4`)."""
+    out = joint.removesuffix("_joint")
+    for side in ("left", "right"):
+        out = out.replace(f"{side}_", "").replace(f"_{side}", "")
+    return out.replace("_", " ")
+
+
 def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
     rows = _every(series.times, PLOT_HZ)
     t = _time(series.times[rows])
@@ -319,7 +333,7 @@ def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
         if not cols:
             continue
         root = f"plots/torque_ratio/{chain}"
-        rec.log(root, rr.SeriesLines(names=[names[k] for k in cols]), static=True)
+        rec.log(root, rr.SeriesLines(names=[short_name(names[k]) for k in cols]), static=True)
         rec.send_columns(
             root,
             indexes=[t],
@@ -332,7 +346,8 @@ def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
             if j not in arm_joints:
                 continue
             both = np.column_stack([series.q[rows, k], series.q_ref[rows, k]])
-            rec.log(f"plots/q/{chain}/{j}", rr.SeriesLines(names=[f"{j} sim", f"{j} plan"]), static=True)
+            label = short_name(j)
+            rec.log(f"plots/q/{chain}/{j}", rr.SeriesLines(names=[f"{label} sim", f"{label} plan"]), static=True)
             rec.send_columns(
                 f"plots/q/{chain}/{j}",
                 indexes=[t],
