@@ -754,7 +754,7 @@ def replay(
         "pelvis frame (fixed-base upper-body kinematics)"
     )
     # the field's imitation metrics and success, up to the fall (bench.imitation)
-    metrics.update(imitation.replay_imitation(robot, rm, tr.qpos, q_ref, rows, metrics))
+    metrics = rs.contract_first(metrics | imitation.replay_imitation(robot, rm, tr.qpos, q_ref, rows, metrics))
     metrics["robot"] = robot.name
     scored = coarse[coarse >= min(n_settle, T - 1)]
     metrics["balance"] = "none" if bp is None else "cart-table"

@@ -34,6 +34,31 @@ FALL_REASONS = (
 )
 
 
+CONTRACT_ORDER = (  # `replay --json` (CONTRACT.md): these first, in this order, where present
+    "controller",
+    "fell",
+    "fall_time_s",
+    "min_zmp_margin_m",
+    "no_support_fraction",
+    "zmp_outside_fraction",
+    "max_torque_demand_ratio",
+    "torque_saturation_fraction",
+    "joint_rmse_rad",
+    "hand_error_m",
+    "self_collision_steps",
+    "self_penetration_max_m",
+    "success",
+    "sim_time_s",
+    "wall_time_s",
+)
+
+
+def contract_first(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The replay metrics with the CONTRACT fields first, in CONTRACT order, then the rest."""
+    head = {k: metrics[k] for k in CONTRACT_ORDER if k in metrics}
+    return head | {k: v for k, v in metrics.items() if k not in head}
+
+
 def has_support(zmp_xy: np.ndarray, feet_in_contact: np.ndarray) -> np.ndarray:
     """[T] bool: some foot touches the floor and the centre of pressure exists."""
     zmp = np.asarray(zmp_xy, dtype=float)

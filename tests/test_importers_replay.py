@@ -28,7 +28,9 @@ def test_gmr_outputs_replay_on_g1(stem: str, replay) -> None:
     m = replay(load_robot("g1"), imp.motion).metrics
     for key in REPLAY_KEYS:
         assert key in m, key
-        if key != "fell":
+        if key == "fall_time_s" and not m["fell"]:
+            assert m[key] is None  # no fall, no time
+        elif key not in ("fell", "success"):
             assert np.isfinite(m[key]), key
     assert m["sim_time_s"] == pytest.approx(imp.motion.duration_s + 2.0, abs=0.01)  # settle + hold, 1 s each
 
@@ -45,5 +47,8 @@ def test_every_format_replays_to_the_same_metrics(tmp_path: Path, replay) -> Non
     for fmt, m in metrics.items():
         for key in REPLAY_KEYS:
             if key == "wall_time_s":
+                continue
+            if ref[key] is None or isinstance(ref[key], bool):
+                assert m[key] == ref[key], (fmt, key)
                 continue
             assert m[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-9), (fmt, key)
