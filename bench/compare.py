@@ -376,7 +376,7 @@ def _num(value: float, scale: float, percent: bool = False) -> str:
     if percent:
         return f"{100 * value:.0f}%"
     v = value * scale
-    if v == 0:
+    if abs(v) < 1e-6:  # rounding noise (a position "violation" of 1e-13 rad) reads as what it is
         return "0"
     if abs(v) >= 100:
         return f"{v:.0f}"

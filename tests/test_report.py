@@ -66,3 +66,36 @@ def test_report_without_metrics_still_writes(tmp_path):
     text = write_report(tmp_path, table, {}).read_text()
     assert "1 runs: 0 ok, 0 not_converged, 0 infeasible, 1 failed" in text
     assert "Torque ratio per method (plan check): no run has a plan torque ratio" in text
+
+
+def test_zmp_plot_never_draws_the_no_support_sentinel(tmp_path, monkeypatch):
+    from bench import report
+
+    t = np.linspace(0.0, 4.0, 401)
+    old = np.full(len(t), 0.03)
+    old[200] = -1.0  # an older series: the sentinel at one sample
+    new = np.full(len(t), 0.02)
+    new[250:253] = np.nan  # a gap: no support
+    (tmp_path / "series").mkdir()
+    rows = []
+    for name, margin in (("old", old), ("new", new)):
+        np.savez(tmp_path / "series" / f"{name}.npz", times=t, zmp_margin_m=margin, settle_s=np.float64(1.0))
+        rows.append(
+            {"clip": "c", "robot": "g1", "method": name, "status": "ok", "error": "", "run_key": name}
+            | {"series_path": f"series/{name}.npz", "sim_fell": False}
+        )
+    for r in rows:
+        results.write_row(tmp_path, r)
+    table = results.write_tables(tmp_path)
+    seen = {}
+
+    def keep(fig, path):
+        ax = fig.axes[0]
+        seen["ylim"] = ax.get_ylim()
+        seen["lines"] = [line.get_ydata() for line in ax.get_lines()]
+
+    monkeypatch.setattr(report, "_save", keep)
+    report.plot_zmp_margin(tmp_path, table, tmp_path)
+    assert seen["ylim"][0] > -100  # mm: nothing near -1000
+    drawn = np.concatenate([np.asarray(y, dtype=float) for y in seen["lines"]])
+    assert np.nanmin(drawn) > -100
