@@ -340,9 +340,7 @@ def _run_ray(jobs: list[Job], on_row, execute: Execute, n_workers: int, address:
     if started_here:
         threads = _ray_env()
         if address:
-            ray.init(
-                address=address, runtime_env={"env_vars": threads}, log_to_driver=False, **_loopback_node(address)
-            )
+            ray.init(address=address, runtime_env={"env_vars": threads}, log_to_driver=False, **_loopback_node(address))
         else:  # a local Ray for this run: its workers inherit our environment
             for var, value in threads.items():
                 os.environ.setdefault(var, value)
