@@ -130,6 +130,9 @@ def save_motion(
 def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     """Read a motion .npz (ours, CONTRACT.md). Returns the motion and the raw arrays."""
     path = Path(path)
+    from bench.limits import check_npz
+
+    check_npz(path)  # within MAX_NPZ_BYTES once decompressed
     try:
         with np.load(path, allow_pickle=False) as f:
             raw = {k: f[k] for k in f.files}

@@ -26,6 +26,8 @@ from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.robots import load_robot
 from methods import MethodResult
 
+RATIO_TOL = 1.005  # plan ratios an `ok` may show (CONTRACT: +0.5 %, as alm certifies)
+POSITION_TOL_RAD = 1e-6
 PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
 FIDELITY_KEYS = ("joint_rmse_rad", "keypoint_rmse_m")
 
@@ -68,12 +70,15 @@ def retarget_human(
     try:
         result = method.retarget(problem, config)
         _validate(problem, result)
+    except BadInput:
+        raise  # a setting or an input the method refuses: the user's to fix (exit 2), not a result
     except Exception as exc:  # noqa: BLE001 - a failing method is a result, not a crash
         result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
         plan = check_plan(problem.model, problem.limits, result.motion)
         fid = fidelity(problem, result.motion)
+        result = overruled(result, plan, methods.enforced_limits(method))
     record = _record(human, robot_name, method.name, result, plan, fid)
     return Retargeted(human, robot, problem, result, plan, fid, record)
 
@@ -99,12 +104,32 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
     return save_motion(path, dataclasses.replace(motion, meta=meta), tau, reference_q=run.problem.q_ref)
 
 
+def overruled(result: MethodResult, plan: PlanCheck, enforced: tuple[str, ...]) -> MethodResult:
+    """`result`, its `ok` turned `not_converged` where the independent 1 kHz check sees a limit the
+    method claims (`enforced`) broken beyond the check's tolerance (ratios +0.5 %, 1e-6 rad)."""
+    if result.status != "ok":
+        return result
+    broken = []
+    if "position" in enforced and plan.max_position_violation_rad > POSITION_TOL_RAD:
+        broken.append(f"position of {plan.worst_position_joint} {plan.max_position_violation_rad:.2g} rad out")
+    if "velocity" in enforced and plan.max_velocity_ratio > RATIO_TOL:
+        broken.append(f"velocity of {plan.worst_velocity_joint} x{plan.max_velocity_ratio:.3f}")
+    if "torque" in enforced and plan.max_torque_ratio > RATIO_TOL:
+        broken.append(f"torque of {plan.worst_torque_joint} x{plan.max_torque_ratio:.3f}")
+    if not broken:
+        return result
+    message = f"the 1 kHz plan check contradicts the method's ok: {', '.join(broken)}"
+    return result._replace(status="not_converged", message=message)
+
+
 def _validate(problem: Problem, result: MethodResult) -> None:
     if result.status not in methods.STATUSES:
         raise ValueError(f"method returned unknown status {result.status!r}")
+    if result.status == "infeasible" and not result.message:
+        raise ValueError("method returned infeasible without saying which joint and why")
     m = result.motion
     if m is None:
-        if result.status != "failed":
+        if result.status not in ("failed", "infeasible"):
             raise ValueError(f"method returned status {result.status!r} without a motion")
         return
     if tuple(m.joint_names) != tuple(problem.joint_names):
@@ -115,7 +140,7 @@ def _validate(problem: Problem, result: MethodResult) -> None:
 
 def _record(human, robot: str, method: str, result: MethodResult, plan, fid) -> dict[str, Any]:
     nan = float("nan")
-    motion = result.motion if result.status != "failed" else None
+    motion = result.motion if plan is not None else None
     duration = motion.duration_s if motion is not None else nan
     return {
         "clip": human.name,

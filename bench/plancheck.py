@@ -12,7 +12,9 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from bench.errors import BadInput
 from bench.ik import Keypoints
+from bench.limits import MAX_CHECK_RATE_HZ, MIN_CHECK_RATE_HZ, check_samples
 from bench.motion import Motion
 from bench.problem import Limits, Problem
 
@@ -56,7 +58,11 @@ def torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) ->
 
 
 def sample_times(motion: Motion, rate_hz: float = 1000.0) -> np.ndarray:
-    n = max(2, int(np.ceil(motion.duration_s * rate_hz)) + 1)
+    """The check's grid; its rate never below 1 kHz (a coarser grid misses peaks between samples)."""
+    if not MIN_CHECK_RATE_HZ <= rate_hz <= MAX_CHECK_RATE_HZ:
+        low, high = MIN_CHECK_RATE_HZ, MAX_CHECK_RATE_HZ
+        raise BadInput(f"the plan check's rate {rate_hz:g} Hz is outside [{low:g}, {high:g}]")
+    n = max(2, check_samples(np.ceil(motion.duration_s * rate_hz) + 1, "the plan check"))
     return np.linspace(motion.t_start, motion.t_end, n)
 
 

@@ -78,8 +78,9 @@ def _method(job: Job) -> dict[str, Any]:
     row = flatten_record(rt.record)
     motion = rt.result.motion
     if motion is None:
-        row["status"] = "failed"
-        row["error"] = row.get("error") or "the method returned no motion"
+        if row.get("status") != "infeasible":  # infeasible may come without a motion: nothing to replay
+            row["status"] = "failed"
+            row["error"] = row.get("error") or "the method returned no motion"
         return row
     out = Path(job.out_dir)
     rel = Path("motions") / f"{job.stem}.npz"

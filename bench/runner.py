@@ -131,13 +131,14 @@ def code_version() -> str:
 
 def robot_fingerprint(name: str) -> str:
     """sha256 of the robot's TOML and the URDF (and SRDF) it names."""
+    from bench.names import check_name
     from bench.paths import robots_dir
+    from bench.robots import robot_names
     from bench.robots.spec import load_spec
 
-    toml = robots_dir() / f"{name}.toml"
+    toml = robots_dir() / f"{check_name('robot name', name)}.toml"
     if not toml.is_file():
-        known = sorted(p.stem for p in robots_dir().glob("*.toml"))
-        raise BadInput(f"unknown robot {name!r} (known: {', '.join(known)})")
+        raise BadInput(f"unknown robot {name!r} (known: {', '.join(robot_names()) or 'none'})")
     digest = hashlib.sha256(toml.read_bytes())
     spec = load_spec(toml)
     for path in (spec.model.urdf, spec.model.srdf):

@@ -3,7 +3,14 @@
 A method is one module in this package exposing `METHOD`, an object with
 - `name` (str), `description` (one line), `tags` (tuple of str),
 - `Config`: a dataclass whose fields all have defaults (overridable by `--set KEY=VALUE`),
-- `retarget(problem: bench.problem.Problem, config) -> MethodResult`.
+- `retarget(problem: bench.problem.Problem, config) -> MethodResult`,
+- optionally `check_config(config)`: raises BadInput for a setting out of its range (called by
+  `make_config`, so a bad `--set` or suite setting is refused before any run starts),
+- optionally `enforces`: the limits an `ok` of this method claims ("position", "velocity",
+  "torque"; default all three). The pipeline turns an `ok` that the independent 1 kHz plan check
+  contradicts on one of them into `not_converged` (bench.pipeline).
+Every numeric setting must be finite and >= 0 (make_config); `check_config` narrows the ranges.
+A result's `infeasible` names the joint and the reason; it may come without a motion.
 Methods share building blocks through `bench/`, never through each other's modules.
 """
 
@@ -12,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import math
 import types
 import typing
 from typing import Any, NamedTuple, Protocol
@@ -21,6 +29,7 @@ from bench.motion import Motion
 from bench.problem import Problem
 
 STATUSES = ("ok", "not_converged", "infeasible", "failed")
+LIMITS = ("position", "velocity", "torque")
 BUILTIN = ("kinematic", "alm", "sequential")
 
 
@@ -75,8 +84,49 @@ def make_config(method: Method, overrides: list[str] | dict[str, Any] | None = N
     for key, value in items:
         if key not in fields:
             raise BadInput(f"{method.name} has no setting {key!r} (settings: {', '.join(fields)})")
-        pairs[key] = _parse(value, hints[key], key) if isinstance(value, str) else value
-    return method.Config(**pairs)
+        pairs[key] = _parse(value, hints[key], key) if isinstance(value, str) else _typed(value, hints[key], key)
+    try:
+        config = method.Config(**pairs)
+    except (TypeError, ValueError) as exc:
+        raise BadInput(f"{method.name}: bad settings ({exc})") from None
+    check_numbers(method.name, config)
+    check = getattr(method, "check_config", None)
+    if check is not None:
+        check(config)
+    return config
+
+
+def check_numbers(name: str, config: Any) -> None:
+    """Every number in the config (nested in tuples and lists too) finite and >= 0."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        values = value if isinstance(value, (tuple, list)) else [value]
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            if not math.isfinite(v) or v < 0:
+                raise BadInput(f"{name}: setting {f.name} = {v!r} must be a finite number >= 0")
+
+
+def _typed(value: Any, hint: Any, key: str) -> Any:
+    """A suite's TOML value (already typed) checked against the field's type."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if (hint is float and number) or (hint is int and isinstance(value, int) and not isinstance(value, bool)):
+        return hint(value)
+    if hint in (int, float, bool) and type(value) is not hint:
+        raise BadInput(f"setting {key}: expected {hint.__name__}, got {value!r}")
+    if typing.get_origin(hint) is typing.Literal and value not in typing.get_args(hint):
+        raise BadInput(f"setting {key}: {value!r} is not one of {', '.join(map(str, typing.get_args(hint)))}")
+    return value
+
+
+def enforced_limits(method: Method) -> tuple[str, ...]:
+    """The limits an `ok` of `method` claims to respect (its `enforces`, default all)."""
+    return tuple(getattr(method, "enforces", LIMITS))
 
 
 def config_dict(config: Any) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from bench import bspline
 from bench.errors import BadInput
+from bench.limits import MAX_CHECK_RATE_HZ, MIN_CHECK_RATE_HZ
 from bench.motion import Motion
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
@@ -595,6 +596,11 @@ def _check_config(cfg: Config) -> None:
         (cfg.alpha >= 1, "alpha must be >= 1 (the seed uses 5 to 10)"),
         (cfg.max_outer >= 1 and cfg.max_inner >= 1 and cfg.max_refinements >= 0, "iteration limits must be >= 1"),
         (cfg.check_rate_hz > 0 and cfg.fd_step > 0 and cfg.lead_min_s >= 0, "rates, steps and times must be > 0"),
+        (
+            MIN_CHECK_RATE_HZ <= cfg.check_rate_hz <= MAX_CHECK_RATE_HZ,
+            f"check_rate_hz must be in [{MIN_CHECK_RATE_HZ:g}, {MAX_CHECK_RATE_HZ:g}] (not below the 1 kHz check)",
+        ),
+        (cfg.feas_tol > 0 and cfg.max_step_rad > 0, "feas_tol and max_step_rad must be > 0"),
         (cfg.lead_s is None or cfg.lead_s >= 0, "lead_s must be >= 0"),
         (cfg.time_scale > 0 and cfg.slowdown_factor >= 1 and cfg.slowdown_retries >= 0, "bad slowdown settings"),
         (0 < cfg.torque_retime_target <= 1, "torque_retime_target must be in (0, 1]"),
@@ -849,7 +855,9 @@ class _Alm:
     name = "alm"
     description = "seed paper: Algorithm 1 re-timing, quartic B-splines, augmented Lagrangian, analytic RNEA gradients"
     tags = ("optimisation", "torque-limits", "velocity-limits", "retiming", "seed")
+    enforces = ("position", "velocity", "torque")
     Config = Config
+    check_config = staticmethod(_check_config)
 
     def retarget(self, problem: Problem, config: Config) -> MethodResult:
         return retarget(problem, config)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.errors import BadInput
 from bench.ik import FrameSolver, box_spline
 from bench.motion import Motion
 from bench.problem import Problem
@@ -33,7 +34,15 @@ class Kinematic:
     name = "kinematic"
     description = "eq. (1) per frame under position limits (Gauss-Newton box QPs), clip timing kept"
     tags = ("baseline", "kinematic", "per-frame")
+    enforces = ("position",)  # velocity and torque are ignored on purpose
     Config = Config
+
+    @staticmethod
+    def check_config(config: Config) -> None:
+        if config.max_iterations < 1:  # 0 steps would return the warm start and call it solved
+            raise BadInput(f"kinematic: max_iterations must be >= 1, got {config.max_iterations}")
+        if config.tol <= 0:
+            raise BadInput(f"kinematic: tol must be > 0, got {config.tol}")
 
     def retarget(self, problem: Problem, config: Config) -> MethodResult:
         t0 = time.perf_counter()

@@ -45,6 +45,7 @@ import scipy.sparse as sp
 
 from bench.errors import BadInput
 from bench.ik import FrameSolver, box_spline
+from bench.limits import MAX_CHECK_RATE_HZ, MIN_CHECK_RATE_HZ
 from bench.motion import Motion
 from bench.plancheck import torques
 from bench.problem import Problem
@@ -868,10 +869,26 @@ def re_violations(reports: list[StageReport], tolerance: float = 1e-6) -> list[s
     return out
 
 
-def retarget(problem: Problem, config: Config) -> MethodResult:
-    start = time.perf_counter()
+def check_config(config: Config) -> None:
+    """Ranges of the settings (make_config has checked that every number is finite and >= 0)."""
     if config.order not in ("velocity,torque", "torque,velocity"):
         raise BadInput(f"sequential: order must be velocity,torque or torque,velocity, not {config.order!r}")
+    bad = [
+        (MIN_CHECK_RATE_HZ <= config.check_rate_hz <= MAX_CHECK_RATE_HZ, f"check_rate_hz must be in "
+         f"[{MIN_CHECK_RATE_HZ:g}, {MAX_CHECK_RATE_HZ:g}] (never below the 1 kHz plan check)"),
+        (config.margin < 1, "margin must be < 1"),
+        (0 < config.active_fraction <= config.near_fraction <= 1, "need 0 < active_fraction <= near_fraction <= 1"),
+        (config.slack_weight > 0 and config.step_tol > 0 and config.ik_tol > 0, "slack_weight, step_tol, ik_tol > 0"),
+        (config.max_iterations >= 1 and config.ik_max_iterations >= 1, "iteration limits must be >= 1"),
+    ]  # fmt: skip
+    for ok, message in bad:
+        if not ok:
+            raise BadInput(f"sequential: {message}")
+
+
+def retarget(problem: Problem, config: Config) -> MethodResult:
+    start = time.perf_counter()
+    check_config(config)
     basis, coefs, rep1 = kinematic_stage(problem, config)
     reports = [rep1]
     coefs, status, message = run_stages(problem, basis, coefs, config, reports)
@@ -907,7 +924,12 @@ class Sequential:
     name = "sequential"
     description = "Ruchanurucks-style: kinematics, then velocity limits, then torque limits, one stage at a time"
     tags = ("baseline", "sequential", "physical")
+    enforces = ("velocity", "torque")  # stage 1 keeps q in its limits, later stages may leave them
     Config = Config
+
+    @staticmethod
+    def check_config(config: Config) -> None:
+        check_config(config)
 
     def retarget(self, problem: Problem, config: Config) -> MethodResult:
         return retarget(problem, config)

@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.skeleton import RawClip
 from bench.clips.text import read_text
 from bench.errors import BadInput
+from bench.limits import MAX_JOINTS, check_duration
 
 CMU_FPS = 120.0
 ABSURD = 1e7
@@ -209,6 +210,8 @@ def read_asf(path: str | Path) -> AsfSkeleton:
             order.append(kid)
             parents.append(index)
             stack.append((kid, len(order) - 1))
+    if len(order) > MAX_JOINTS:
+        raise BadInput(f"the hierarchy has more than {MAX_JOINTS} bones (the limit for a skeleton)", path)
     orphans = [b for b in bones if b not in seen]
     if orphans:
         where = bones[orphans[0]].line
@@ -284,6 +287,8 @@ def read_amc(path: str | Path, skeleton: AsfSkeleton) -> AmcMotion:
                 raise BadInput(f"frame {number} follows frame {numbers[-1]}", path, n)
             numbers.append(number)
             frame_lines.append(n)
+            if len(numbers) % 1000 == 0:  # early: before the frames' values pile up
+                check_duration(path, len(numbers) / CMU_FPS, f"{len(numbers)} frames at {CMU_FPS:g} fps", n)
             current = {}
             continue
         name = tokens[0]

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.skeleton import RawClip
 from bench.clips.text import read_text
 from bench.errors import BadInput
+from bench.limits import MAX_DEPTH, MAX_JOINTS, check_duration
 
 ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 POSITION_CHANNELS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -149,7 +150,10 @@ def _parse_hierarchy(tokens: _Tokens, path: Path) -> tuple[list[BvhJoint], dict[
             raise BadInput("joint without a name", path, line_no)
         return " ".join(parts)
 
-    def joint(parent: int, line_no: int) -> None:
+    def joint(parent: int, line_no: int, depth: int = 1) -> None:
+        if depth > MAX_DEPTH or len(joints) >= MAX_JOINTS:
+            too = f"nested more than {MAX_DEPTH} deep" if depth > MAX_DEPTH else f"more than {MAX_JOINTS} joints"
+            raise BadInput(f"the hierarchy has {too} (the limit for a skeleton)", path, line_no)
         name = name_rest(line_no)
         if name in seen:
             raise BadInput(f"duplicate joint name {name!r} (first on line {seen[name]})", path, line_no)
@@ -181,7 +185,7 @@ def _parse_hierarchy(tokens: _Tokens, path: Path) -> tuple[list[BvhJoint], dict[
                     names.append(ch)
                 channels = tuple(names)
             elif tok == "JOINT":
-                joint(index, tline)
+                joint(index, tline, depth + 1)
             elif tok == "End":
                 site_line = tline
                 if tokens.peek() == "Site":
@@ -248,6 +252,7 @@ def read_bvh(path: str | Path) -> BvhFile:
         raise BadInput(f"Frame Time {value!r} is not a usable frame time (seconds)", path, n_time_line)
     if declared == 0:
         raise BadInput("the file has no frames (Frames: 0)", path, n_frames_line)
+    check_duration(path, declared * frame_time, f"'Frames: {declared}' at {frame_time:g} s each", n_frames_line)
 
     rows = rest[2:]
     width = sum(len(j.channels) for j in joints)

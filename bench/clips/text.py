@@ -6,20 +6,14 @@ import re
 from pathlib import Path
 
 from bench.errors import BadInput
+from bench.limits import read_bytes
 
 _CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 
 
 def read_text(path: Path) -> str:
     """The file's text (UTF-8, else Latin-1); BadInput for a missing, empty or binary file."""
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise BadInput("no such file", path) from None
-    except IsADirectoryError:
-        raise BadInput("is a directory, not a clip file", path) from None
-    except OSError as exc:
-        raise BadInput(f"cannot read: {exc.strerror or exc}", path) from None
+    raw = read_bytes(path, "clip file")  # a regular file within MAX_FILE_BYTES (bench.limits)
     if not raw.strip():
         raise BadInput("the file is empty", path, 1)
     match = _CONTROL.search(raw)

@@ -32,6 +32,7 @@ from scipy.interpolate import BSpline
 from bench.errors import BadInput
 from bench.importers import csvfile, gmr, mjlab, ours
 from bench.importers.mapping import Mapping, Raw, choose_robot, documented_joint_order, map_joints
+from bench.limits import check_duration, check_npz, read_bytes, regular_file
 from bench.motion import Motion
 
 FORMATS = ("npz", "gmr", "csv", "mjlab")
@@ -86,11 +87,7 @@ def detect_format(path: str | Path) -> str:
     fmt = MOTION_SUFFIXES.get(path.suffix.lower(), "")
     if fmt:
         return fmt
-    try:
-        with path.open("rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise BadInput(f"cannot read ({exc.strerror or exc})", path) from None
+    head = read_bytes(path, "motion file")[:4]
     if path.suffix.lower() == ".npz" or head.startswith(b"PK"):
         return _npz_kind(path)
     if head[:1] == b"\x80":
@@ -114,6 +111,7 @@ def _npz_kind(path: Path) -> str:
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    check_npz(path)  # within MAX_NPZ_BYTES once decompressed (bench.limits)
     try:
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
@@ -130,8 +128,7 @@ def load_motion_file(
     """Read a motion file as the upper-body Motion of `robot` (a name, a Robot, or None: the robot
     the file names, else the only robot whose joints fit). BadInput for any bad input."""
     path = Path(path)
-    if not path.is_file():
-        raise BadInput("no such file", path)
+    regular_file(path, "motion file")
     fmt = detect_format(path) if format == "auto" else format
     if fmt == "gmr":
         raw = gmr.read(path, fps)
@@ -147,6 +144,7 @@ def load_motion_file(
     n_cols = len(raw.motion.joint_names) if raw.motion is not None else raw.q.shape[1]
     mapping = map_joints(path, rob, raw, n_cols)
     if raw.motion is not None:
+        check_duration(path, raw.motion.duration_s)
         motion = _select_spline(raw.motion, rob, mapping)
         frames = len(motion.frame_times)
         rate = (frames - 1) / motion.duration_s if motion.duration_s > 0 else float("nan")
@@ -178,6 +176,7 @@ def _from_samples(path: Path, robot: Any, raw: Raw, mapping: Mapping, fmt: str) 
     q, n = raw.q, len(raw.q)
     if n < 4:
         raise BadInput(f"{n} frames: a motion needs at least 4 (the interpolation is cubic)", path)
+    check_duration(path, (n - 1) / raw.fps, f"{n} frames at {raw.fps:g} fps")
     rest = _rest(robot)
     upper = tuple(robot.upper_joint_names)
     cols = [q[:, mapping.columns[j]] if j in mapping.columns else np.full(n, rest[j]) for j in upper]

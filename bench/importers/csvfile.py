@@ -11,6 +11,7 @@ import numpy as np
 
 from bench.errors import BadInput
 from bench.importers.mapping import Raw, check_fps
+from bench.limits import read_bytes
 
 ROOT_COLUMNS = 7  # x y z qx qy qz qw
 
@@ -20,8 +21,8 @@ def read(path: Path, fps: float | None) -> Raw:
         raise BadInput("a CSV motion carries no frame rate: give --fps", path)
     rate = check_fps(path, fps, "--fps")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_bytes(path, "CSV motion").decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise BadInput(f"cannot read as text ({exc})", path) from None
     rows, width = [], None
     for lineno, line in enumerate(text.splitlines(), start=1):

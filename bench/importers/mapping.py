@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from bench.errors import BadInput
+from bench.limits import check_rate
 
 
 class Raw(NamedTuple):
@@ -151,4 +152,4 @@ def check_fps(path: Path, fps: Any, source: str) -> float:
         raise BadInput(f"fps ({source}) is not a number: {fps!r}", path) from None
     if not np.isfinite(value) or value <= 0:
         raise BadInput(f"fps ({source}) must be a positive number, got {value}", path)
-    return value
+    return check_rate(path, value, source)

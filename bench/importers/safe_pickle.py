@@ -20,6 +20,7 @@ import numpy._core.multiarray as _multiarray
 import numpy._core.numeric as _numeric
 
 from bench.errors import BadInput
+from bench.limits import MAX_ELEMENTS, count_elements, read_bytes
 
 _ALLOWED: dict[tuple[str, str], Any] = {
     ("numpy", "ndarray"): np.ndarray,
@@ -66,15 +67,16 @@ class SafeUnpickler(pickle.Unpickler):
 def safe_load(path: str | Path) -> Any:
     """Unpickle `path` admitting only plain values and numpy arrays; BadInput otherwise."""
     path = Path(path)
+    data = read_bytes(path, "pickle")
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise BadInput(f"cannot read ({exc.strerror or exc})", path) from None
-    try:
-        return SafeUnpickler(io.BytesIO(data)).load()
+        obj = SafeUnpickler(io.BytesIO(data)).load()
     except RefusedGlobal as exc:
         raise BadInput(
             f"refusing to load {path}: pickle wants {exc.qualname} (only plain values and numpy arrays are admitted)",
         ) from None
     except Exception as exc:  # noqa: BLE001 - truncated or corrupt pickles raise many kinds
         raise BadInput(f"not a readable pickle ({type(exc).__name__}: {exc})", path) from None
+    # references to one memo entry cost nothing here, but every later np.asarray copies them all
+    if count_elements(obj) > MAX_ELEMENTS:
+        raise BadInput(f"the pickle holds more than {MAX_ELEMENTS:g} values (shared references count each time)", path)
+    return obj

@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from bench.errors import BadInput
+from bench.names import check_name, is_name
 from bench.paths import robots_dir
 from bench.problem import Limits
 from bench.robots import model as pm
@@ -271,14 +272,17 @@ class Robot:
 
 
 def robot_names() -> list[str]:
-    """Every robot: one `<name>.toml` in robots_dir()."""
+    """Every robot: one `<name>.toml` in robots_dir() (a folder that must exist)."""
     folder = robots_dir()
-    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+    if not folder.is_dir():
+        raise BadInput("the robot folder does not exist (check $MIMICBENCH_ROBOTS)", folder)
+    return sorted(p.stem for p in folder.glob("*.toml") if is_name(p.stem))
 
 
 def load_robot(name: str | Path) -> Robot:
-    """The robot `name` (robots_dir()/name.toml) or the TOML at a path; cached per process."""
-    path = Path(name) if (isinstance(name, Path) or str(name).endswith(".toml")) else robots_dir() / f"{name}.toml"
+    """The robot `name` (robots_dir()/name.toml, a plain name: bench.names) or the TOML at a
+    `Path`; cached per process."""
+    path = name if isinstance(name, Path) else robots_dir() / f"{check_name('robot name', name)}.toml"
     if not path.is_file():
         raise BadInput(f"unknown robot {str(name)!r} (known: {', '.join(robot_names()) or 'none'})")
     return _load(path.resolve(), path.stat().st_mtime_ns)
