@@ -25,6 +25,7 @@ import pandas as pd
 from bench.commands import to_jsonable
 
 ROWS_DIR = "rows"
+REJECTED_DIR = "rows-rejected"
 ID_COLUMNS = ["clip", "robot", "method", "status", "error", "run_key"]
 RETARGET_COLUMNS = ["solve_time_s", "iterations", "clip_duration_s", "motion_duration_s", "time_stretch"]
 TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at", "worker")
@@ -82,7 +83,8 @@ def write_row(out_dir: Path, row: dict[str, Any]) -> Path:
 
 
 def read_rows(out_dir: Path) -> list[dict[str, Any]]:
-    """Every finished run in `out_dir/rows`, oldest first; leftovers of a killed write are removed."""
+    """Every finished run in `out_dir/rows`, oldest first; leftovers of a killed write are removed,
+    a row file that fails bench.rowcheck is moved to rows-rejected/ (named on stderr), not trusted."""
     folder = Path(out_dir) / ROWS_DIR
     if not folder.is_dir():
         return []
@@ -94,12 +96,46 @@ def read_rows(out_dir: Path) -> list[dict[str, Any]]:
             continue
         if path.suffix != ".json":
             continue
-        try:
-            rows.append(json.loads(path.read_text()))
-        except (OSError, ValueError):
-            continue
+        row = _read_row(path)
+        if row is not None:
+            rows.append(row)
     rows.sort(key=lambda r: (str(r.get("finished_at", "")), str(r.get("run_key", ""))))
     return rows
+
+
+def _read_row(path: Path) -> dict[str, Any] | None:
+    """The row in `path` when it is sound; else None, the file set aside in rows-rejected/."""
+    from bench.limits import MAX_FILE_BYTES
+    from bench.rowcheck import row_problem
+
+    try:
+        if not path.is_file() or path.stat().st_size > MAX_FILE_BYTES:
+            problem = "not a regular file of at most 64 MiB"
+        else:
+            row = json.loads(path.read_bytes().decode("utf-8"))
+            problem = row_problem(row, path.name)
+    except OSError:
+        return None  # gone meanwhile: nothing to set aside
+    except (ValueError, RecursionError) as exc:  # not JSON (UnicodeDecodeError is a ValueError)
+        problem = f"not JSON ({type(exc).__name__})"
+    if problem is None:
+        return row
+    set_aside(path, problem)
+    return None
+
+
+def set_aside(path: Path, problem: str) -> None:
+    """Move a bad row file to <run dir>/rows-rejected/ (kept for a look, never read as a row)."""
+    import sys
+
+    target = path.parent.parent / REJECTED_DIR / path.name
+    try:
+        target.parent.mkdir(exist_ok=True)
+        os.replace(path, target)
+        where = f"moved to {REJECTED_DIR}/"
+    except OSError as exc:
+        where = f"left in place ({exc.strerror or exc})"
+    sys.stderr.write(f"mimicbench: warning: {path}: bad row file ({problem}); {where}, its run will be redone\n")
 
 
 def done_keys(out_dir: Path) -> set[str]:

@@ -62,8 +62,12 @@ class Job:
 
     @property
     def stem(self) -> str:
-        """File-name stem of this run's outputs (motion, rrd, time series)."""
-        return f"{self.clip}__{self.robot}__{self.label}__{self.run_key[:12]}"
+        """File-name stem of this run's outputs (motion, rrd, time series): plain names only, so
+        every file stays in its folder under the run directory (bench.names)."""
+        from bench.names import check_name
+
+        parts = [check_name(kind, value) for kind, value in (("clip", self.clip), ("robot", self.robot))]
+        return f"{parts[0]}__{parts[1]}__{check_name('label', self.label)}__{self.run_key[:12]}"
 
     @property
     def name(self) -> str:
@@ -285,6 +289,8 @@ def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
             raise BadInput(
                 f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
             )
+        elif isinstance(value, (int, float)) and not isinstance(value, bool) and not 0 <= value <= 3600:
+            raise BadInput(f"[replay] {key} = {value!r}: expected a finite number in [0, 3600]", source)
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

@@ -44,12 +44,16 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.limits import read_bytes
+from bench.names import NAME_RULE, check_name, is_name
 
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
 CLIP_SUFFIXES = (".bvh", ".amc")
 _TOP_KEYS = {"name", "description", "clips", "subfolders", "robots", "methods", "timeout_s", "replay", "external"}
 _EXTERNAL_KEYS = {"label", "folder", "format", "fps", "robots"}
 _FORMATS = ("auto", "npz", "gmr", "csv", "mjlab")
+MAX_TIMEOUT_S = 86_400.0  # a run's deadline: at most a day
+MAX_SUITE_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
         path = SUITES_DIR / f"{name_or_path}.toml"
         if not path.is_file():
             raise BadInput(f"unknown suite {str(name_or_path)!r} (shipped: {', '.join(suite_names())}; or give a file)")
-    raw_bytes = path.read_bytes()
+    raw_bytes = read_bytes(path, "suite file", MAX_SUITE_BYTES)
     try:
         text = raw_bytes.decode("utf-8")
         data = tomllib.loads(text)
@@ -162,6 +166,8 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
     methods = _methods(data.get("methods", {}), bad)
     external = _external(data.get("external", []), path.parent if path else Path.cwd(), bad)
     labels = [m.label for m in methods] + [e.label for e in external]
+    robot_names = robots + [r for e in external for r in e.robots or ()]
+    _check_names(robot_names, labels, [m.method for m in methods], bad)
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise bad(f"label {dup[0]!r} is used twice (methods and external entries need distinct labels)", dup[0])
@@ -174,8 +180,11 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
     if not isinstance(subfolders, bool):
         raise bad("subfolders must be true or false", "subfolders")
     timeout = data.get("timeout_s", 600.0)
-    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or timeout <= 0:
-        raise bad(f"timeout_s must be a positive number of seconds, got {timeout!r}", "timeout_s")
+    number = not isinstance(timeout, bool) and isinstance(timeout, (int, float))
+    if not number or not (0 < timeout <= MAX_TIMEOUT_S):  # NaN fails too: it would disable the deadline
+        raise bad(
+            f"timeout_s must be a positive number of seconds, at most {MAX_TIMEOUT_S:g}, got {timeout!r}", "timeout_s"
+        )
     return Suite(
         name=name,
         source=path.resolve() if path else None,
@@ -189,6 +198,14 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
         timeout_s=float(timeout),
         text_sha256=sha,
     )
+
+
+def _check_names(robots: list[str], labels: list[str], methods: list[str], bad) -> None:
+    """Robot names and labels name files under the run folder: plain names only (bench.names)."""
+    for kind, values in (("robot name", robots), ("label", labels), ("method", methods)):
+        for value in values:
+            if not is_name(value):
+                raise bad(f"{kind} {value!r} is not a plain name ({NAME_RULE})", value)
 
 
 def with_overrides(
@@ -207,12 +224,12 @@ def with_overrides(
     if clips:
         suite = replace(suite, clips=tuple(c for c in suite.clips if _is_id(c, suite.base_dir)))
     if robots:
-        names = _split_names(robots)
+        names = [check_name("--robots: robot name", n) for n in _split_names(robots)]
         if not names:
             raise BadInput("--robots is empty")
         suite = replace(suite, robots=tuple(names))
     if methods:
-        picked = _split_names(methods)
+        picked = [check_name("--methods: name", n) for n in _split_names(methods)]
         by_label = {m.label: m for m in suite.methods}
         ext = {e.label: e for e in suite.external}
         new_methods = tuple(by_label.get(n, MethodEntry(n, n)) for n in picked if n not in ext)
@@ -255,8 +272,10 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
             found.extend(hits)
         elif expanded.is_dir():
             found.extend(find_clips([expanded]))
-        else:
+        elif expanded.is_file():
             found.append(expanded)
+        else:
+            raise BadInput(f"clip {entry!r} names no file or folder ({expanded})", suite.source)
     if ids:
         pool = find_clips(list(search_path))
         for clip_id in ids:
@@ -272,8 +291,11 @@ def resolve_clips(suite: Suite, search_path: list[Path]) -> list[Path]:
 
 
 def clip_id(path: Path) -> str:
-    """The name a clip goes by in the results (its file stem)."""
-    return Path(path).stem
+    """The name a clip goes by in the results (its file stem, a plain name: bench.names)."""
+    stem = Path(path).stem
+    if not is_name(stem):
+        raise BadInput(f"the clip's file name {stem!r} is not a plain name ({NAME_RULE}): rename the file", path)
+    return stem
 
 
 def _is_id(entry: str, base: Path) -> bool:

@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.runlock import one_run_per_folder
 
 
+@one_run_per_folder  # a second `run` on the same --out refuses (bench.runlock)
 def run(
     suite: str = "default",
     clips: list[Path] | None = None,

@@ -237,8 +237,10 @@ class Robot:
     # --- MuJoCo -------------------------------------------------------------------------
     @functools.cached_property
     def _mj_compiled(self) -> tuple[mujoco.MjSpec, mujoco.MjModel, MjLayout]:
+        from bench.mujoco_log import route_warnings
         from bench.robots import mjcf
 
+        route_warnings()  # MuJoCo's warnings to stderr, not MUJOCO_LOG.TXT in the cwd
         return mjcf.build(self)
 
     def mj_model(self) -> mujoco.MjModel:

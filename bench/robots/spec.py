@@ -7,6 +7,7 @@ when the robot is built (bench/robots/robot.py).
 from __future__ import annotations
 
 import importlib.metadata
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -14,9 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.limits import read_bytes
 
 KEYPOINT_NAMES = ("head", "right_hand", "left_hand")
 _LIMIT_FIELDS = ("q_min", "q_max", "qd_max", "tau_max")
+MAX_ANGLE = 100.0  # rad (or m for a prismatic joint): any posture or position limit is far inside
+MAX_GAIN = 1e4  # gains per N.m of effort
 
 
 @dataclass(frozen=True)
@@ -110,9 +114,9 @@ def load_spec(path: str | Path) -> RobotSpec:
     """Read and validate `robots/<name>.toml`; raises BadInput (file, line when known)."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise BadInput(f"cannot read robot file: {exc.strerror}", path) from exc
+        text = read_bytes(path, "robot file", 1 << 20).decode("utf-8")
+    except UnicodeDecodeError:
+        raise BadInput("the robot file is not UTF-8 text", path) from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -152,6 +156,19 @@ class _Reader:
             raise self.fail(full, f"expected {getattr(kind, '__name__', kind)}, got {type(value).__name__}")
         return value
 
+    def number(self, table: dict, key: str, where: str, default: Any, lo: float, hi: float, open_lo=False) -> Any:
+        """A finite float in [lo, hi] ((lo, hi] with `open_lo`), or `default` when absent."""
+        value = self.get(table, key, float, where, default)
+        if value is not None and value is not default:
+            self.in_range(f"{where}.{key}" if where else key, value, lo, hi, open_lo)
+        return value
+
+    def in_range(self, full: str, value: float, lo: float, hi: float, open_lo: bool = False) -> None:
+        inside = math.isfinite(value) and (lo < value if open_lo else lo <= value) and value <= hi
+        if not inside:
+            span = f"({lo:g}, {hi:g}]" if open_lo else f"[{lo:g}, {hi:g}]"
+            raise self.fail(full, f"{value!r} is not a finite number in {span}")
+
     def known(self, table: dict, keys: set[str], where: str) -> None:
         for key in table:
             if key not in keys:
@@ -163,12 +180,15 @@ class _Reader:
             raise self.fail(f"{where}.{key}", "expected a list of strings")
         return tuple(value)
 
-    def floats(self, table: dict, key: str, where: str) -> dict[str, float]:
+    def floats(self, table: dict, key: str, where: str, lo: float = -MAX_ANGLE, hi: float = MAX_ANGLE):
+        """A table name = number, each finite in [lo, hi]."""
         value = self.get(table, key, dict, where, {})
         out = {}
         for k, v in value.items():
+            full = f"{where}.{key}.{k}" if where else f"{key}.{k}"
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise self.fail(f"{where}.{key}.{k}" if where else f"{key}.{k}", "expected a number")
+                raise self.fail(full, "expected a number")
+            self.in_range(full, float(v), lo, hi)
             out[k] = float(v)
         return out
 
@@ -200,35 +220,30 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
     legs_t = r.get(gains_t, "legs", dict, "gains", {})
     r.known(legs_t, {"kp_per_effort", "kd_per_effort"}, "gains.legs")
     gains = Gains(
-        legs_kp_per_effort=r.get(legs_t, "kp_per_effort", float, "gains.legs", None),
-        legs_kd_per_effort=r.get(legs_t, "kd_per_effort", float, "gains.legs", None),
-        kp_per_effort=r.get(gains_t, "kp_per_effort", float, "gains", 10.0),
-        kd_per_effort=r.get(gains_t, "kd_per_effort", float, "gains", 0.4),
-        kp=r.floats(gains_t, "kp", "gains"),
-        kd=r.floats(gains_t, "kd", "gains"),
+        legs_kp_per_effort=r.number(legs_t, "kp_per_effort", "gains.legs", None, 0.0, MAX_GAIN),
+        legs_kd_per_effort=r.number(legs_t, "kd_per_effort", "gains.legs", None, 0.0, MAX_GAIN),
+        kp_per_effort=r.number(gains_t, "kp_per_effort", "gains", 10.0, 0.0, MAX_GAIN),
+        kd_per_effort=r.number(gains_t, "kd_per_effort", "gains", 0.4, 0.0, MAX_GAIN),
+        kp=r.floats(gains_t, "kp", "gains", 0.0, 1e6),
+        kd=r.floats(gains_t, "kd", "gains", 0.0, 1e6),
     )
-    limits = {}
-    for joint, table in r.get(raw, "limits", dict, "", {}).items():
-        if not isinstance(table, dict):
-            raise r.fail(f"limits.{joint}", "expected a table {q_min, q_max, qd_max, tau_max}")
-        for key in table:
-            if key not in _LIMIT_FIELDS:
-                raise r.fail(f"limits.{joint}.{key}", f"unknown limit (known: {', '.join(_LIMIT_FIELDS)})")
-        limits[joint] = LimitOverride(**{k: r.get(table, k, float, f"limits.{joint}", None) for k in _LIMIT_FIELDS})
+    limits = {joint: _limit(r, joint, table) for joint, table in r.get(raw, "limits", dict, "", {}).items()}
     mj_t = r.get(raw, "mujoco", dict, "", {})
     defaults = MujocoOptions()
     r.known(mj_t, set(MujocoOptions.__dataclass_fields__), "mujoco")
     friction = r.get(mj_t, "friction", list, "mujoco", list(defaults.friction))
-    if len(friction) != 3 or not all(isinstance(f, (int, float)) for f in friction):
+    if len(friction) != 3 or not all(isinstance(f, (int, float)) and not isinstance(f, bool) for f in friction):
         raise r.fail("mujoco.friction", "expected [sliding, torsional, rolling]")
+    for f, lo_open in zip(friction, (True, False, False), strict=True):  # sliding friction > 0: feet grip
+        r.in_range("mujoco.friction", float(f), 0.0, 10.0, lo_open)
     mujoco = MujocoOptions(
         keep_joint_damping=r.get(mj_t, "keep_joint_damping", bool, "mujoco", defaults.keep_joint_damping),
-        timestep=r.get(mj_t, "timestep", float, "mujoco", defaults.timestep),
-        sole_thickness=r.get(mj_t, "sole_thickness", float, "mujoco", defaults.sole_thickness),
+        timestep=r.number(mj_t, "timestep", "mujoco", defaults.timestep, 1e-4, 0.01),
+        sole_thickness=r.number(mj_t, "sole_thickness", "mujoco", defaults.sole_thickness, 0.0, 0.1, True),
         friction=tuple(float(f) for f in friction),
         self_collision=r.get(mj_t, "self_collision", bool, "mujoco", defaults.self_collision),
         balance_inertia=r.get(mj_t, "balance_inertia", bool, "mujoco", defaults.balance_inertia),
-        armature=r.get(mj_t, "armature", float, "mujoco", defaults.armature),
+        armature=r.number(mj_t, "armature", "mujoco", defaults.armature, 0.0, 100.0),
         exclude_unreachable=_body_pairs(r, mj_t, "exclude_unreachable"),
         exclude_held=_body_pairs(r, mj_t, "exclude_held"),
     )
@@ -250,6 +265,25 @@ def _parse(raw: dict, path: Path, text: str) -> RobotSpec:
         mujoco=mujoco,
         retarget=dict(r.get(raw, "retarget", dict, "", {})),
     )
+
+
+def _limit(r: _Reader, joint: str, table: Any) -> LimitOverride:
+    """One joint's [limits] override: finite positions (q_min < q_max), positive speed and effort."""
+    if not isinstance(table, dict):
+        raise r.fail(f"limits.{joint}", "expected a table {q_min, q_max, qd_max, tau_max}")
+    for key in table:
+        if key not in _LIMIT_FIELDS:
+            raise r.fail(f"limits.{joint}.{key}", f"unknown limit (known: {', '.join(_LIMIT_FIELDS)})")
+    where = f"limits.{joint}"
+    out = LimitOverride(
+        q_min=r.number(table, "q_min", where, None, -MAX_ANGLE, MAX_ANGLE),
+        q_max=r.number(table, "q_max", where, None, -MAX_ANGLE, MAX_ANGLE),
+        qd_max=r.number(table, "qd_max", where, None, 0.0, 1e3, True),
+        tau_max=r.number(table, "tau_max", where, None, 0.0, 1e5, True),
+    )
+    if out.q_min is not None and out.q_max is not None and out.q_min >= out.q_max:
+        raise r.fail(f"{where}.q_max", f"q_max {out.q_max:g} is not above q_min {out.q_min:g}")
+    return out
 
 
 def _body_pairs(r: _Reader, table: dict, key: str) -> tuple[tuple[str, str], ...]:
@@ -291,10 +325,13 @@ def _sole(r: _Reader, table: Any, i: int) -> Sole:
     r.known(table, {"name", "body", "corners"}, "soles")
     corners = r.get(table, "corners", list, "soles")
     ok = len(corners) >= 3 and all(
-        isinstance(c, list) and len(c) == 3 and all(isinstance(x, (int, float)) for x in c) for c in corners
+        isinstance(c, list)
+        and len(c) == 3
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and abs(x) <= 1 for x in c)
+        for c in corners
     )
     if not ok:
-        raise r.fail("soles", f"{where}.corners: expected at least 3 points [x, y, z]")
+        raise r.fail("soles", f"{where}.corners: expected at least 3 points [x, y, z] (finite, within 1 m)")
     return Sole(
         name=r.get(table, "name", str, "soles"),
         body=r.get(table, "body", str, "soles"),
