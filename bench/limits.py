@@ -82,23 +82,39 @@ def check_npz(path: str | Path) -> None:
 
 def count_elements(obj: Any, limit: int = MAX_ELEMENTS) -> int:
     """Numbers and strings reachable from `obj`, every reference counted (a list that repeats one
-    row a million times counts a million rows); stops as soon as `limit` is passed."""
+    row a million times counts a million rows), each distinct object visited once (a DAG's counts
+    are summed bottom-up), a cycle counted once; stops early once a container passes `limit`."""
     import numpy as np
 
-    total, stack = 0, [obj]
-    while stack and total <= limit:
-        item = stack.pop()
-        if isinstance(item, np.ndarray):
-            total += max(int(item.size), 1)
-        elif isinstance(item, dict):
-            stack.extend(item.keys())
-            stack.extend(item.values())
-        elif isinstance(item, (list, tuple, set, frozenset)):
-            total += 1
-            stack.extend(item)
+    counts: dict[int, int] = {}
+    open_: set[int] = set()  # containers being counted (on the path): a reference back is a cycle
+    stack: list[tuple[Any, bool]] = [(obj, False)]
+    while stack:
+        item, done = stack.pop()
+        key = id(item)
+        if key in counts or (key in open_ and not done):
+            continue
+        kids = _children(item)
+        if isinstance(item, np.ndarray) or kids is None:
+            counts[key] = max(int(item.size), 1) if isinstance(item, np.ndarray) else 1
+        elif not done:
+            open_.add(key)
+            stack.append((item, True))
+            stack.extend((kid, False) for kid in kids if id(kid) not in counts)
         else:
-            total += 1
-    return total
+            open_.discard(key)
+            counts[key] = 1 + sum(counts.get(id(kid), 1) for kid in kids)
+            if counts[key] > limit:
+                return counts[key]
+    return counts[id(obj)]
+
+
+def _children(item: Any) -> list[Any] | None:
+    if isinstance(item, dict):
+        return [*item.keys(), *item.values()]
+    if isinstance(item, (list, tuple, set, frozenset)):
+        return list(item)
+    return None
 
 
 def check_rate(path: str | Path | None, fps: float, source: str) -> float:

@@ -138,6 +138,13 @@ class _Reader:
         for i, line in enumerate(self.lines, 1):
             if pattern.search(line):
                 return i
+        # an inline table (`joint = { tau_max = 1.0 }`): the line naming both the table and the key
+        parts = key.split(".")
+        if len(parts) >= 2:
+            inline = re.compile(rf"\b{re.escape(parts[-2])}\b.*\b{re.escape(leaf)}\s*=")
+            for i, line in enumerate(self.lines, 1):
+                if inline.search(line):
+                    return i
         return None
 
     def fail(self, key: str, message: str) -> BadInput:
