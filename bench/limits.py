@@ -21,7 +21,7 @@ from bench.errors import BadInput
 MAX_FILE_BYTES = 64 * 2**20  # a clip, motion, suite or robot file on disk
 MAX_NPZ_BYTES = 256 * 2**20  # the arrays of one .npz once decompressed, all members together
 MAX_ELEMENTS = 20_000_000  # numbers in one unpickled object (shared memo entries counted each time)
-MAX_DURATION_S = 600.0  # a clip or a motion
+MAX_DURATION_S = 300.0  # a clip or a motion (the longest public clip: 38 s)
 MIN_FPS, MAX_FPS = 1.0, 10_000.0  # frame rates of clips and motion files
 MAX_JOINTS = 512  # joints (bones) of a mocap skeleton
 MAX_DEPTH = 128  # nesting of a skeleton's hierarchy

@@ -153,7 +153,7 @@ def case_bvh_declares_hours(tmp: Path):
     lines[n] = "Frames: 100000000"
     path = tmp / "long.bvh"
     path.write_text("\n".join(lines) + "\n")
-    return ["clips", "info", str(path)], "longer than the 600 s limit", {}
+    return ["clips", "info", str(path)], "longer than the 300 s limit", {}
 
 
 def case_deep_hierarchy(tmp: Path):

@@ -88,6 +88,8 @@ def find_clips(dirs: list[Path] | list[str]) -> list[Path]:
             if not folder.is_dir():
                 continue
             for p in sorted(folder.iterdir()):
+                if not p.is_file():  # a FIFO, socket or dangling link named *.bvh would hang or fail a read
+                    continue
                 if p.suffix.lower() == ".bvh" or (p.suffix.lower() == ".amc" and asf_for(p) is not None):
                     found.append(p)
     seen: set[Path] = set()

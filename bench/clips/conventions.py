@@ -112,8 +112,12 @@ def parse_convention(data: dict, source: str) -> Convention:
 
 
 def _load_toml(path: Path) -> Convention:
+    from bench.limits import read_bytes
+
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(read_bytes(path, "convention file", 1 << 20).decode("utf-8"))
+    except UnicodeDecodeError:
+        raise BadInput("a convention file is UTF-8 text", path) from None
     except tomllib.TOMLDecodeError as exc:
         line = getattr(exc, "lineno", None)
         raise BadInput(f"not a valid convention TOML: {exc}", path, line) from None

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.names import inside
 from bench.runlock import one_run_per_folder
 
 
@@ -45,6 +46,8 @@ def run(
         raise BadInput("--out exists and is not a directory", out)
     for sub in ("rows", "motions", "rrd", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    for sub in ("rows", "motions", "rrd", "plots", "series", "rows-rejected"):
+        inside(out, out / sub)  # a sub-folder linked elsewhere would take the run's files outside --out
     results.clean_partials(out)
     version = runner.code_version()
     jobs, notes = runner.expand_jobs(spec, clip_paths, out, version)
