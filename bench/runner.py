@@ -289,8 +289,11 @@ def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
             raise BadInput(
                 f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
             )
-        elif isinstance(value, (int, float)) and not isinstance(value, bool) and not 0 <= value <= 3600:
-            raise BadInput(f"[replay] {key} = {value!r}: expected a finite number in [0, 3600]", source)
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            # durations make the replay's sample count (1 kHz): at most a minute each; rates <= 1 kHz
+            low, high = (1.0, 1000.0) if key.endswith("_hz") else (0.0, 60.0)
+            if not low <= value <= high:
+                raise BadInput(f"[replay] {key} = {value!r}: expected a finite number in [{low:g}, {high:g}]", source)
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

@@ -605,6 +605,11 @@ def _check_config(cfg: Config) -> None:
         (cfg.time_scale > 0 and cfg.slowdown_factor >= 1 and cfg.slowdown_retries >= 0, "bad slowdown settings"),
         (0 < cfg.torque_retime_target <= 1, "torque_retime_target must be in (0, 1]"),
         (cfg.refine_sigma_drop >= 1, "refine_sigma_drop must be >= 1"),
+        # what a setting may make the solver allocate or repeat (knots, samples, time axis, loops)
+        (cfg.knot_dt >= 1e-3 and cfg.constraint_per_knot <= 100, "need knot_dt >= 0.001 s, constraint_per_knot <= 100"),
+        (cfg.time_scale <= 10 and cfg.slowdown_factor <= 10 and cfg.slowdown_retries <= 10, "slowdown settings <= 10"),
+        ((cfg.lead_s or 0) <= 60 and cfg.lead_min_s <= 60, "lead_s and lead_min_s must be <= 60 s"),
+        (max(cfg.max_outer, cfg.max_inner, cfg.max_refinements) <= 1000, "iteration limits must be <= 1000"),
     ]
     for ok, msg in bad:
         if not ok:

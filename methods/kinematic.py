@@ -39,8 +39,8 @@ class Kinematic:
 
     @staticmethod
     def check_config(config: Config) -> None:
-        if config.max_iterations < 1:  # 0 steps would return the warm start and call it solved
-            raise BadInput(f"kinematic: max_iterations must be >= 1, got {config.max_iterations}")
+        if not 1 <= config.max_iterations <= 1000:  # 0 steps would return the warm start and call it solved
+            raise BadInput(f"kinematic: max_iterations must be in [1, 1000], got {config.max_iterations}")
         if config.tol <= 0:
             raise BadInput(f"kinematic: tol must be > 0, got {config.tol}")
 

@@ -880,6 +880,8 @@ def check_config(config: Config) -> None:
         (0 < config.active_fraction <= config.near_fraction <= 1, "need 0 < active_fraction <= near_fraction <= 1"),
         (config.slack_weight > 0 and config.step_tol > 0 and config.ik_tol > 0, "slack_weight, step_tol, ik_tol > 0"),
         (config.max_iterations >= 1 and config.ik_max_iterations >= 1, "iteration limits must be >= 1"),
+        (max(config.max_iterations, config.ik_max_iterations, config.max_refinements) <= 10_000, "iterations <= 1e4"),
+        (config.max_window_rounds <= 20 and config.torque_window_s <= 60, "max_window_rounds <= 20, windows <= 60 s"),
     ]  # fmt: skip
     for ok, message in bad:
         if not ok:

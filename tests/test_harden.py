@@ -28,7 +28,7 @@ from bench.robots.spec import load_spec
         ("alm", {"sigma0": math.inf}, "sigma0 = inf"),
         ("sequential", {"margin": 1.5}, "margin must be < 1"),
         ("sequential", {"tolerance": math.nan}, "tolerance = nan"),
-        ("kinematic", {"max_iterations": 0}, "max_iterations must be >= 1"),
+        ("kinematic", {"max_iterations": 0}, "max_iterations must be in [1, 1000]"),
         ("kinematic", {"tol": True}, "expected float"),
         ("kinematic", ["damping=-1e-3"], "damping = -0.001"),
     ],

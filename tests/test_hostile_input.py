@@ -200,7 +200,7 @@ def case_check_rate_huge(tmp: Path):
 def case_kinematic_zero_iterations(tmp: Path):
     valid_bvh(tmp / "c.bvh")
     args = ["retarget", str(tmp / "c.bvh"), "--robot", "g1", "--method", "kinematic", "--set", "max_iterations=0"]
-    return args, "max_iterations must be >= 1", {}
+    return args, "max_iterations must be in [1, 1000]", {}
 
 
 def case_suite_timeout_nan(tmp: Path):

@@ -247,7 +247,11 @@ def test_real_clip_on_both_robots(clips_dir):
 
     for robot in ("talos", "g1"):
         run = retarget_clip(clips_dir / "bandai2_wave_right_hand_normal_001.bvh", robot, "sequential")
-        assert run.result.status == "ok", run.result.message
+        if run.result.log["re_violated"]:  # a later stage broke an earlier one's limit: the 1 kHz check
+            assert run.result.status == "not_converged", run.result.message  # overrules the ok (issue 22)
+            assert "plan check contradicts" in run.result.message
+        else:
+            assert run.result.status == "ok", run.result.message
         stages = run.result.log["stages"]
         assert all(s["converged"] and s["constraint_met"] for s in stages)
         assert run.record["plan"]["max_torque_ratio"] <= 1.0
