@@ -83,18 +83,16 @@ def write_row(out_dir: Path, row: dict[str, Any]) -> Path:
 
 
 def read_rows(out_dir: Path) -> list[dict[str, Any]]:
-    """Every finished run in `out_dir/rows`, oldest first; leftovers of a killed write are removed,
-    a row file that fails bench.rowcheck is moved to rows-rejected/ (named on stderr), not trusted."""
+    """Every finished run in `out_dir/rows`, oldest first; a row file that fails bench.rowcheck is
+    moved to rows-rejected/ (named on stderr), not trusted. Temporaries (`*.tmp`) are skipped, not
+    removed: one may be a live run's row being written (`clean_partials` removes them, under the
+    run folder's lock)."""
     folder = Path(out_dir) / ROWS_DIR
     if not folder.is_dir():
         return []
     rows = []
     for path in folder.iterdir():
-        if path.name.endswith(".tmp"):
-            with contextlib.suppress(OSError):
-                path.unlink()
-            continue
-        if path.suffix != ".json":
+        if path.suffix != ".json" or path.name.endswith(".tmp"):
             continue
         row = _read_row(path)
         if row is not None:

@@ -27,8 +27,11 @@ def test_rows_are_whole_files_and_leftovers_are_ignored(tmp_path):
     (tmp_path / "rows" / ".k2.json.123.tmp").write_text('{"clip": "half')  # a write killed midway
     rows = results.read_rows(tmp_path)
     assert [r["run_key"] for r in rows] == ["k1"]
-    assert sorted(p.name for p in (tmp_path / "rows").iterdir()) == ["k1.json"]
     assert results.done_keys(tmp_path) == {"k1"}
+    # reading leaves the temporary alone (it may be a live run's); the start-up cleanup removes it
+    assert sorted(p.name for p in (tmp_path / "rows").iterdir()) == [".k2.json.123.tmp", "k1.json"]
+    results.clean_partials(tmp_path)
+    assert sorted(p.name for p in (tmp_path / "rows").iterdir()) == ["k1.json"]
 
 
 def test_nan_is_stored_as_null_and_read_back_as_missing(tmp_path):
