@@ -141,8 +141,13 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     missing = [k for k in ("times", "joint_names", "q") if k not in raw]
     if missing:
         raise BadInput(f"motion file lacks {', '.join(missing)}", path)
-    names = tuple(str(n) for n in raw["joint_names"])
-    meta = json.loads(str(raw["meta"])) if "meta" in raw else {}
+    names = tuple(str(n) for n in np.asarray(raw["joint_names"]).reshape(-1))
+    try:
+        meta = json.loads(str(raw["meta"])) if "meta" in raw else {}
+    except (ValueError, RecursionError):
+        raise BadInput("meta is not JSON text", path) from None
+    if not isinstance(meta, dict):
+        raise BadInput("meta is not a JSON object", path)
     common = dict(
         robot=str(raw.get("robot", "")),
         method=str(raw.get("method", "")),
@@ -155,7 +160,7 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     if not np.all(np.isfinite(q)):
         raise BadInput("q holds NaN or infinite values", path)
     if "spline_knots" in raw:
-        spline = BSpline(raw["spline_knots"], raw["spline_coefs"], int(raw["spline_degree"]))
+        spline = _stored_spline(raw, len(names), path)
         motion = Motion(
             joint_names=names,
             spline=spline,
@@ -166,6 +171,22 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     else:
         motion = Motion.from_samples(raw["times"], q, names, **common)
     return motion, raw
+
+
+def _stored_spline(raw: dict[str, np.ndarray], n_joints: int, path: Path) -> BSpline:
+    """The file's exact spline, checked: degree 3 to 5, finite non-decreasing knots, finite
+    coefficients [knots - degree - 1, joints]."""
+    try:
+        t = np.asarray(raw["spline_knots"], dtype=float)
+        c = np.asarray(raw["spline_coefs"], dtype=float)
+        k = int(np.asarray(raw["spline_degree"]).reshape(-1)[0])
+    except (KeyError, TypeError, ValueError, IndexError):
+        raise BadInput("spline_knots, spline_coefs and spline_degree must be numbers", path) from None
+    ok = 3 <= k <= 5 and t.ndim == 1 and np.all(np.isfinite(t)) and np.all(np.diff(t) >= 0)
+    ok = ok and c.shape == (len(t) - k - 1, n_joints) and np.all(np.isfinite(c)) and len(c) > k
+    if not ok:
+        raise BadInput(f"the stored spline is not usable (degree {k}, {t.shape} knots, {c.shape} coefficients)", path)
+    return BSpline(t, c, k)
 
 
 def _json_default(obj: Any) -> Any:

@@ -148,6 +148,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
         raise BadInput("suite file is not UTF-8 text", path) from None
     except tomllib.TOMLDecodeError as exc:
         raise BadInput(f"not valid TOML: {exc}", path, _toml_error_line(exc)) from None
+    except RecursionError:  # arrays nested thousands deep
+        raise BadInput("not usable TOML: nested too deep", path) from None
     return parse_suite(data, path, text, hashlib.sha256(raw_bytes).hexdigest())
 
 

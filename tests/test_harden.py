@@ -173,3 +173,37 @@ def test_alm_on_a_robot_too_weak_to_hold_its_rest_posture_is_infeasible(tmp_path
     assert run.record["status"] == "infeasible", run.record
     assert "left_shoulder_roll_joint" in run.record["error"] and "torque limit" in run.record["error"]
     assert run.result.motion is None and math.isnan(run.record["plan"]["max_torque_ratio"])
+
+
+# ----------------------------------------------------------------------------- odd files, in-process
+
+
+def test_a_motion_file_with_an_unusable_spline_is_bad_input(tmp_path) -> None:
+    from bench.motion import load_motion
+
+    t = np.linspace(0, 1, 5)
+    base = dict(times=t, joint_names=np.array(["j"]), q=np.zeros((5, 1)), spline_coefs=np.zeros((4, 1)))
+    for knots, degree in ((np.array([0.0, 1.0, np.nan, 2.0, 3.0, 4.0, 5.0, 6.0]), 3), (np.zeros(8), 1000)):
+        np.savez(tmp_path / "m.npz", **base, spline_knots=knots, spline_degree=np.int64(degree))
+        with pytest.raises(BadInput, match="stored spline is not usable"):
+            load_motion(tmp_path / "m.npz")
+    np.savez(tmp_path / "m.npz", **base, meta=np.str_("{not json"))
+    with pytest.raises(BadInput, match="meta is not JSON"):
+        load_motion(tmp_path / "m.npz")
+
+
+def test_numbers_too_long_to_be_counts_and_nesting_too_deep(tmp_path) -> None:
+    from test_bad_input import valid_bvh
+
+    from bench.clips import load_clip
+    from bench.suite import load_suite
+
+    lines = valid_bvh(tmp_path / "base.bvh")
+    n = next(i for i, ln in enumerate(lines) if ln.startswith("Frames:"))
+    lines[n] = "Frames: " + "9" * 5000  # int() of this many digits raises ValueError in Python
+    (tmp_path / "c.bvh").write_text("\n".join(lines) + "\n")
+    with pytest.raises(BadInput, match="is not a frame count"):
+        load_clip(tmp_path / "c.bvh")
+    (tmp_path / "s.toml").write_text("clips = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(BadInput, match="nested too deep|not valid TOML"):
+        load_suite(tmp_path / "s.toml")

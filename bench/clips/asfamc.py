@@ -280,7 +280,7 @@ def read_amc(path: str | Path, skeleton: AsfSkeleton) -> AmcMotion:
                 degrees = True
             continue
         tokens = line.split()
-        if len(tokens) == 1 and tokens[0].isdigit():
+        if len(tokens) == 1 and tokens[0].isdigit() and len(tokens[0]) <= 12:
             close()
             number = int(tokens[0])
             if numbers and number != numbers[-1] + 1:

@@ -169,8 +169,8 @@ def _parse_hierarchy(tokens: _Tokens, path: Path) -> tuple[list[BvhJoint], dict[
                 offset = np.array([tokens.number(f"OFFSET of {name}") for _ in range(3)])
             elif tok == "CHANNELS":
                 n_tok, n_line = tokens.next("a channel count")
-                if not n_tok.isdigit():
-                    raise BadInput(f"CHANNELS of {name}: {n_tok!r} is not a count", path, n_line)
+                if not n_tok.isdigit() or len(n_tok) > 2:  # six channels at most: Euler angles and position
+                    raise BadInput(f"CHANNELS of {name}: {n_tok[:40]!r} is not a count", path, n_line)
                 names = []
                 for _ in range(int(n_tok)):
                     ch, ch_line = tokens.next("a channel name")
@@ -240,7 +240,7 @@ def read_bvh(path: str | Path) -> BvhFile:
         raise BadInput("MOTION has no 'Frames:' and 'Frame Time:' lines", path, len(lines))
     (n_frames_line, frames_text), (n_time_line, time_text) = rest[0], rest[1]
     value = _header_value(frames_text, "Frames:", path, n_frames_line)
-    if not value.isdigit():
+    if not value.isdigit() or len(value) > 12:
         raise BadInput(f"Frames: {value[:40]!r} is not a frame count", path, n_frames_line)
     declared = int(value)
     value = _header_value(time_text, "Frame Time:", path, n_time_line)

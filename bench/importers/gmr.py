@@ -45,7 +45,7 @@ def read(path: Path, fps: float | None) -> Raw:
 def _array(path: Path, data: dict, key: str, ndim: int, shape: tuple[int, int] | None = None) -> np.ndarray:
     try:
         value = np.asarray(data[key], dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, RecursionError, MemoryError):  # ragged, nested, or too big
         raise BadInput(f"{key} is not a numeric array", path) from None
     if value.ndim != ndim or (shape is not None and value.shape != shape):
         want = f"[{shape[0]}, {shape[1]}]" if shape else f"{ndim}-D"

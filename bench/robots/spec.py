@@ -122,6 +122,8 @@ def load_spec(path: str | Path) -> RobotSpec:
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"at line (\d+)", str(exc))
         raise BadInput(f"invalid TOML: {exc}", path, int(m.group(1)) if m else None) from exc
+    except RecursionError:  # arrays nested thousands deep
+        raise BadInput("invalid TOML: nested too deep", path) from None
     return _parse(raw, path, text)
 
 
