@@ -19,10 +19,11 @@ from typing import Any
 from bench.errors import BadInput
 
 MAX_FILE_BYTES = 64 * 2**20  # a clip, motion, suite or robot file on disk
-MAX_NPZ_BYTES = 256 * 2**20  # the arrays of one .npz once decompressed, all members together
+MAX_NPZ_BYTES = 128 * 2**20  # the arrays of one .npz once decompressed, all members together
 MAX_ELEMENTS = 20_000_000  # numbers in one unpickled object (shared memo entries counted each time)
 MAX_DURATION_S = 300.0  # a clip or a motion (the longest public clip: 38 s)
-MIN_FPS, MAX_FPS = 1.0, 10_000.0  # frame rates of clips and motion files
+MAX_FRAMES = 40_000  # frames of a clip or samples of a motion file (5 min at 120 fps)
+MIN_FPS, MAX_FPS = 1.0, 1000.0  # frame rates of motion files
 MAX_JOINTS = 512  # joints (bones) of a mocap skeleton
 MAX_DEPTH = 128  # nesting of a skeleton's hierarchy
 MAX_SAMPLES = 2_000_000  # samples one stage derives from a motion (duration x rate)
@@ -127,6 +128,11 @@ def check_rate(path: str | Path | None, fps: float, source: str) -> float:
 def check_duration(path: str | Path | None, seconds: float, what: str = "the motion", line: int | None = None) -> None:
     if not (math.isfinite(seconds) and seconds <= MAX_DURATION_S):
         raise BadInput(f"{what} lasts {seconds:g} s, longer than the {MAX_DURATION_S:g} s limit", path, line)
+
+
+def check_frames(path: str | Path | None, n: int, what: str = "frames", line: int | None = None) -> None:
+    if n > MAX_FRAMES:
+        raise BadInput(f"{n} {what}, more than the {MAX_FRAMES} allowed", path, line)
 
 
 def check_samples(n: float, what: str) -> int:

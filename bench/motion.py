@@ -130,7 +130,7 @@ def save_motion(
 def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     """Read a motion .npz (ours, CONTRACT.md). Returns the motion and the raw arrays."""
     path = Path(path)
-    from bench.limits import check_npz
+    from bench.limits import check_frames, check_npz
 
     check_npz(path)  # within MAX_NPZ_BYTES once decompressed
     try:
@@ -141,6 +141,7 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
     missing = [k for k in ("times", "joint_names", "q") if k not in raw]
     if missing:
         raise BadInput(f"motion file lacks {', '.join(missing)}", path)
+    check_frames(path, len(np.asarray(raw["times"]).reshape(-1)), "samples")
     names = tuple(str(n) for n in np.asarray(raw["joint_names"]).reshape(-1))
     try:
         meta = json.loads(str(raw["meta"])) if "meta" in raw else {}

@@ -108,12 +108,12 @@ def case_retarget_robot_path(tmp: Path):
 
 def case_npz_zip_bomb(tmp: Path):
     path = tmp / "bomb.npz"
-    meta = b"{'descr': '<f8', 'fortran_order': False, 'shape': (34000000,), }"
+    meta = b"{'descr': '<f8', 'fortran_order': False, 'shape': (17500000,), }"
     header = b"\x93NUMPY\x01\x00" + meta.ljust(118) + b"\n"
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z, z.open("joint_pos.npy", "w") as f:
         f.write(header)
         zeros = bytes(1 << 22)
-        for _ in range(65):  # 272 MB of zeros, a few hundred kB on disk
+        for _ in range(34):  # 143 MB of zeros, a few hundred kB on disk
             f.write(zeros)
     assert path.stat().st_size < 10 * 2**20
     return ["check", str(path), "--robot", "g1", "--format", "mjlab", "--fps", "30"], "decompresses to", {}
@@ -130,7 +130,7 @@ def case_pickle_shared_rows(tmp: Path):
 def case_gmr_tiny_fps(tmp: Path):
     path = tmp / "slow.pkl"
     path.write_bytes(pickle.dumps({"fps": 1e-6, "dof_pos": np.zeros((10, 29))}))
-    return ["check", str(path), "--robot", "g1"], "outside [1, 10000]", {}
+    return ["check", str(path), "--robot", "g1"], "outside [1, 1000]", {}
 
 
 def case_fifo_bvh(tmp: Path):

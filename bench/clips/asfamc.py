@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.skeleton import RawClip
 from bench.clips.text import read_text
 from bench.errors import BadInput
-from bench.limits import MAX_JOINTS, check_duration
+from bench.limits import MAX_JOINTS, check_duration, check_frames
 
 CMU_FPS = 120.0
 ABSURD = 1e7
@@ -289,6 +289,7 @@ def read_amc(path: str | Path, skeleton: AsfSkeleton) -> AmcMotion:
             frame_lines.append(n)
             if len(numbers) % 1000 == 0:  # early: before the frames' values pile up
                 check_duration(path, len(numbers) / CMU_FPS, f"{len(numbers)} frames at {CMU_FPS:g} fps", n)
+                check_frames(path, len(numbers), "frames", n)
             current = {}
             continue
         name = tokens[0]

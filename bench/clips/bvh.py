@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.skeleton import RawClip
 from bench.clips.text import read_text
 from bench.errors import BadInput
-from bench.limits import MAX_DEPTH, MAX_JOINTS, check_duration
+from bench.limits import MAX_DEPTH, MAX_JOINTS, check_duration, check_frames
 
 ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 POSITION_CHANNELS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -253,6 +253,7 @@ def read_bvh(path: str | Path) -> BvhFile:
     if declared == 0:
         raise BadInput("the file has no frames (Frames: 0)", path, n_frames_line)
     check_duration(path, declared * frame_time, f"'Frames: {declared}' at {frame_time:g} s each", n_frames_line)
+    check_frames(path, declared, "frames declared", n_frames_line)
 
     rows = rest[2:]
     width = sum(len(j.channels) for j in joints)

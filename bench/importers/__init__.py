@@ -32,7 +32,7 @@ from scipy.interpolate import BSpline
 from bench.errors import BadInput
 from bench.importers import csvfile, gmr, mjlab, ours
 from bench.importers.mapping import Mapping, Raw, choose_robot, documented_joint_order, map_joints
-from bench.limits import check_duration, check_npz, read_bytes, regular_file
+from bench.limits import check_duration, check_frames, check_npz, read_bytes, regular_file
 from bench.motion import Motion
 
 FORMATS = ("npz", "gmr", "csv", "mjlab")
@@ -144,6 +144,7 @@ def load_motion_file(
     n_cols = len(raw.motion.joint_names) if raw.motion is not None else raw.q.shape[1]
     mapping = map_joints(path, rob, raw, n_cols)
     if raw.motion is not None:
+        check_frames(path, len(raw.motion.frame_times))
         check_duration(path, raw.motion.duration_s)
         motion = _select_spline(raw.motion, rob, mapping)
         frames = len(motion.frame_times)
@@ -176,6 +177,7 @@ def _from_samples(path: Path, robot: Any, raw: Raw, mapping: Mapping, fmt: str) 
     q, n = raw.q, len(raw.q)
     if n < 4:
         raise BadInput(f"{n} frames: a motion needs at least 4 (the interpolation is cubic)", path)
+    check_frames(path, n)
     check_duration(path, (n - 1) / raw.fps, f"{n} frames at {raw.fps:g} fps")
     rest = _rest(robot)
     upper = tuple(robot.upper_joint_names)
