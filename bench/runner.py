@@ -169,7 +169,7 @@ def expand_jobs(
     """
     import methods as method_registry
     from bench.clips import asf_for
-    from bench.suite import clip_id
+    from bench.suite import clip_id, entry_of
 
     version = version or code_version()
     notes: list[str] = []
@@ -180,10 +180,12 @@ def expand_jobs(
     configs = {}
     for m in suite.methods:
         method = method_registry.get(m.method)
-        cfg = method_registry.make_config(method, dict(m.overrides))
+        with entry_of(suite, f"[methods.{m.label}]"):  # a bad setting names the suite file and line
+            cfg = method_registry.make_config(method, dict(m.overrides))
         configs[m.label] = _plain(method_registry.config_dict(cfg))
     replay = dict(suite.replay)
-    _check_replay_settings(replay, suite.source)
+    with entry_of(suite, "[replay]"):
+        _check_replay_settings(replay, None)
     jobs: list[Job] = []
     for clip_path in clip_paths:
         clip_path = Path(clip_path)

@@ -35,10 +35,12 @@ with `id_` (`cmu_02_05` matches `cmu_02_05_punch_strike.bvh`).
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import os
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -372,6 +374,22 @@ def _external(value: Any, base: Path, bad) -> list[ExternalEntry]:
             )
         )
     return entries
+
+
+@contextlib.contextmanager
+def entry_of(suite: Suite, needle: str) -> Iterator[None]:
+    """A BadInput raised while checking one entry of the suite (a method's settings, [replay])
+    comes out naming the suite file and the line where `needle` (e.g. `[methods.alm]`) is."""
+    try:
+        yield
+    except BadInput as exc:
+        if exc.file is not None or suite.source is None:
+            raise
+        try:
+            line = _line_of(suite.source.read_text(encoding="utf-8"), needle)
+        except (OSError, UnicodeDecodeError):
+            line = None
+        raise BadInput(exc.message, suite.source, line) from None
 
 
 def _line_of(text: str, needle: str) -> int | None:

@@ -210,7 +210,7 @@ def case_suite_timeout_nan(tmp: Path):
 
 def case_suite_setting_rejected_up_front(tmp: Path):
     suite = _suite(tmp, 'robots = ["g1"]\n[methods.alm]\nmargin = 2.0\n')
-    return ["run", "--suite", str(suite), "--out", str(tmp / "out")], "margin must be in (0, 1]", {}
+    return ["run", "--suite", str(suite), "--out", str(tmp / "out")], f"{suite}:3: alm: margin must be in (0, 1]", {}
 
 
 def case_run_folder_in_use(tmp: Path):
