@@ -133,6 +133,16 @@ def test_a_bad_row_file_is_set_aside_named_and_not_trusted(tmp_path, capsys, con
     assert df["plan_max_torque_ratio"].tolist() == [1.96]
 
 
+def test_a_fifo_among_the_rows_is_set_aside_without_blocking(tmp_path, capsys) -> None:
+    import os
+
+    results.write_row(tmp_path, _row("good"))
+    os.mkfifo(tmp_path / "rows" / "pipe.json")
+    assert [r["run_key"] for r in results.read_rows(tmp_path)] == ["good"]
+    assert "not a regular file" in capsys.readouterr().err
+    assert (tmp_path / "rows-rejected" / "pipe.json").exists()
+
+
 # ----------------------------------------------------------------------------- statuses
 
 

@@ -101,6 +101,14 @@ def case_clip_stem(tmp: Path):
     return ["run", "--suite", str(suite), "--out", str(tmp / "out")], "rename the file", {}
 
 
+def case_out_subfolder_linked_away(tmp: Path):
+    suite = _suite(tmp, 'robots = ["g1"]\nmethods = ["kinematic"]\n')
+    (tmp / "elsewhere").mkdir()
+    (tmp / "out").mkdir()
+    (tmp / "out" / "rrd").symlink_to(tmp / "elsewhere")
+    return ["run", "--suite", str(suite), "--out", str(tmp / "out")], "outside the run folder", {}
+
+
 def case_retarget_robot_path(tmp: Path):
     valid_bvh(tmp / "c.bvh")
     return ["retarget", str(tmp / "c.bvh"), "--robot", "../robots/g1", "--method", "kinematic"], "plain name", {}
@@ -252,6 +260,7 @@ def test_hostile_input_is_one_line_exit_2_within_bounds(kind: str, tmp_path: Pat
 def test_every_class_of_the_issue_has_cases() -> None:
     classes = {
         "outside --out": {"label_dotdot", "robot_dotdot_cli", "external_label", "clip_stem", "retarget_robot_path"},
+        "outside --out, linked": {"out_subfolder_linked_away"},
         "unbounded": {"npz_zip_bomb", "pickle_shared_rows", "gmr_tiny_fps", "fifo_bvh", "huge_bvh_file"},
         "unbounded, derived": {"bvh_declares_hours", "check_rate_huge"},
         "internal errors": {"deep_hierarchy", "suite_missing_clip", "robot_timestep", "robots_dir_nowhere"},
