@@ -9,7 +9,8 @@ A method is one module in this package exposing `METHOD`, an object with
 - optionally `enforces`: the limits an `ok` of this method claims ("position", "velocity",
   "torque"; default all three). The pipeline turns an `ok` that the independent 1 kHz plan check
   contradicts on one of them into `not_converged` (bench.pipeline).
-Every numeric setting must be finite and >= 0 (make_config); `check_config` narrows the ranges.
+Every numeric setting given must be finite, and >= 0 unless its default is negative (make_config);
+`check_config` narrows the ranges.
 A result's `infeasible` names the joint and the reason; it may come without a motion.
 Methods share building blocks through `bench/`, never through each other's modules.
 """
@@ -89,22 +90,26 @@ def make_config(method: Method, overrides: list[str] | dict[str, Any] | None = N
         config = method.Config(**pairs)
     except (TypeError, ValueError) as exc:
         raise BadInput(f"{method.name}: bad settings ({exc})") from None
-    check_numbers(method.name, config)
+    check_numbers(method.name, config, set(pairs))
     check = getattr(method, "check_config", None)
     if check is not None:
         check(config)
     return config
 
 
-def check_numbers(name: str, config: Any) -> None:
-    """Every number in the config (nested in tuples and lists too) finite and >= 0."""
+def check_numbers(name: str, config: Any, keys: set[str]) -> None:
+    """Every number set in `keys` (in tuples and lists too) finite, and >= 0 unless the field's
+    default is negative (a setting that may be negative says so by its default)."""
     for f in dataclasses.fields(config):
+        if f.name not in keys:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else None
+        signed = isinstance(default, (int, float)) and not isinstance(default, bool) and default < 0
         value = getattr(config, f.name)
-        values = value if isinstance(value, (tuple, list)) else [value]
-        for v in values:
+        for v in value if isinstance(value, (tuple, list)) else [value]:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 continue
-            if not math.isfinite(v) or v < 0:
+            if not math.isfinite(v) or (v < 0 and not signed):
                 raise BadInput(f"{name}: setting {f.name} = {v!r} must be a finite number >= 0")
 
 
