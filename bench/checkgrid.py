@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench.limits import check_samples
+
 
 def check_grid(t_start: float, t_end: float, rate_hz: float = 1000.0) -> np.ndarray:
-    n = max(2, int(np.ceil((t_end - t_start) * rate_hz)) + 1)
+    n = max(2, check_samples(np.ceil((t_end - t_start) * rate_hz) + 1, "the plan check"))  # bounded memory
     return np.linspace(t_start, t_end, n)

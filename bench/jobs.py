@@ -43,8 +43,12 @@ class Job:
 
     @property
     def stem(self) -> str:
-        """File-name stem of this run's outputs (motion, rrd, time series)."""
-        return f"{self.clip}__{self.robot}__{self.label}__{self.run_key[:12]}"
+        """File-name stem of this run's outputs (motion, rrd, time series): plain names only, so
+        every file stays in its folder under the run directory (bench.names)."""
+        from bench.names import check_name
+
+        parts = [check_name(kind, value) for kind, value in (("clip", self.clip), ("robot", self.robot))]
+        return f"{parts[0]}__{parts[1]}__{check_name('label', self.label)}__{self.run_key[:12]}"
 
     @property
     def name(self) -> str:
@@ -112,13 +116,14 @@ def code_version() -> str:
 
 def robot_fingerprint(name: str) -> str:
     """sha256 of the robot's TOML and the URDF (and SRDF) it names."""
+    from bench.names import check_name
     from bench.paths import robots_dir
+    from bench.robots import robot_names
     from bench.robots.spec import load_spec
 
-    toml = robots_dir() / f"{name}.toml"
+    toml = robots_dir() / f"{check_name('robot name', name)}.toml"
     if not toml.is_file():
-        known = sorted(p.stem for p in robots_dir().glob("*.toml"))
-        raise BadInput(f"unknown robot {name!r} (known: {', '.join(known)})")
+        raise BadInput(f"unknown robot {name!r} (known: {', '.join(robot_names()) or 'none'})")
     digest = hashlib.sha256(toml.read_bytes())
     spec = load_spec(toml)
     for path in (spec.model.urdf, spec.model.srdf):
@@ -143,6 +148,7 @@ def expand_jobs(
     Returns the jobs and notes on what was left out (an external folder without a file for a clip).
     """
     import methods as method_registry
+    from bench.suite import entry_of
 
     version = version or code_version()
     notes: list[str] = []
@@ -153,10 +159,12 @@ def expand_jobs(
     configs = {}
     for m in suite.methods:
         method = method_registry.get(m.method)
-        cfg = method_registry.make_config(method, dict(m.overrides))
+        with entry_of(suite, f"[methods.{m.label}]"):  # a bad setting names the suite file and line
+            cfg = method_registry.make_config(method, dict(m.overrides))
         configs[m.label] = _plain(method_registry.config_dict(cfg))
     replay = dict(suite.replay)
-    _check_replay_settings(replay, suite.source)
+    with entry_of(suite, "[replay]"):
+        _check_replay_settings(replay, None)
     jobs: list[Job] = []
     for clip_path in clip_paths:
         clip = _ClipRuns(suite, Path(clip_path), out_dir, robots, replay, version)
@@ -269,6 +277,11 @@ def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
             raise BadInput(
                 f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
             )
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            # durations make the replay's sample count (1 kHz): at most a minute each; rates <= 1 kHz
+            low, high = (1.0, 1000.0) if key.endswith("_hz") else (0.0, 60.0)
+            if not low <= value <= high:
+                raise BadInput(f"[replay] {key} = {value!r}: expected a finite number in [{low:g}, {high:g}]", source)
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

@@ -13,7 +13,9 @@ import numpy as np
 import pinocchio as pin
 
 from bench.checkgrid import check_grid
+from bench.errors import BadInput
 from bench.ik import Keypoints
+from bench.limits import MAX_CHECK_RATE_HZ, MIN_CHECK_RATE_HZ
 from bench.motion import Motion
 from bench.problem import Limits, Problem
 from bench.rnea import torques
@@ -47,6 +49,10 @@ class Fidelity(NamedTuple):
 
 
 def sample_times(motion: Motion, rate_hz: float = 1000.0) -> np.ndarray:
+    """The check's grid; its rate never below 1 kHz (a coarser grid misses peaks between samples)."""
+    if not MIN_CHECK_RATE_HZ <= rate_hz <= MAX_CHECK_RATE_HZ:
+        low, high = MIN_CHECK_RATE_HZ, MAX_CHECK_RATE_HZ
+        raise BadInput(f"the plan check's rate {rate_hz:g} Hz is outside [{low:g}, {high:g}]")
     return check_grid(motion.t_start, motion.t_end, rate_hz)
 
 

@@ -109,6 +109,8 @@ def _method(job: Job, row: dict[str, Any]) -> None:
     )
     row.update(flatten_record(rt.record))
     motion = rt.result.motion
+    if motion is None and row["status"] == "infeasible":
+        return  # infeasible may come without a motion: nothing to replay
     if motion is None or row["status"] == "failed":
         row["status"] = "failed"
         row["error"] = row.get("error") or "the method returned no motion"

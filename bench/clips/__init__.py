@@ -78,7 +78,8 @@ def find_clips(dirs: list[Path] | list[str]) -> list[Path]:
         for folder in (d, d / "asfamc"):
             if not folder.is_dir():
                 continue
-            found += [p for p in sorted(folder.iterdir()) if formats.is_complete(p)]
+            # regular files only: a FIFO or a dangling link named *.bvh would hang or fail a read
+            found += [p for p in sorted(folder.iterdir()) if p.is_file() and formats.is_complete(p)]
     seen: set[Path] = set()
     unique = []
     for p in found:

@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 from bench.clips.skeleton import RawClip
 from bench.clips.text import read_text
 from bench.errors import BadInput
+from bench.limits import MAX_JOINTS, check_duration, check_frames
 
 CMU_FPS = 120.0
 ABSURD = 1e7
@@ -248,6 +249,8 @@ def _joint_tree(
             order.append(kid)
             parents.append(index)
             stack.append((kid, len(order) - 1))
+    if len(order) > MAX_JOINTS:
+        raise BadInput(f"the hierarchy has more than {MAX_JOINTS} bones (the limit for a skeleton)", path)
     orphans = [b for b in bones if b not in seen]
     if orphans:
         where = bones[orphans[0]].line
@@ -313,13 +316,16 @@ def read_amc(path: str | Path, skeleton: AsfSkeleton) -> AmcMotion:
                 degrees = True
             continue
         tokens = line.split()
-        if len(tokens) == 1 and tokens[0].isdigit():
+        if len(tokens) == 1 and tokens[0].isdigit() and len(tokens[0]) <= 12:
             close()
             number = int(tokens[0])
             if numbers and number != numbers[-1] + 1:
                 raise BadInput(f"frame {number} follows frame {numbers[-1]}", path, n)
             numbers.append(number)
             frame_lines.append(n)
+            if len(numbers) % 1000 == 0:  # early: before the frames' values pile up
+                check_duration(path, len(numbers) / CMU_FPS, f"{len(numbers)} frames at {CMU_FPS:g} fps", n)
+                check_frames(path, len(numbers), "frames", n)
             current = {}
             continue
         name = tokens[0]

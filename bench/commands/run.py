@@ -13,8 +13,11 @@ from typing import Any
 
 from bench.errors import BadInput
 from bench.lock import lock_report
+from bench.names import inside
+from bench.runlock import one_run_per_folder
 
 
+@one_run_per_folder  # a second `run` on the same --out refuses (bench.runlock)
 def run(
     suite: str = "default",
     clips: list[Path] | None = None,
@@ -45,6 +48,8 @@ def run(
         raise BadInput("--out exists and is not a directory", out)
     for sub in ("rows", "motions", "rrd", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    for sub in ("rows", "motions", "rrd", "plots", "series", "rows-rejected"):
+        inside(out, out / sub)  # a sub-folder linked elsewhere would take the run's files outside --out
     results.clean_partials(out)
     version = code_version()
     jobs, notes = expand_jobs(spec, clip_paths, out, version)

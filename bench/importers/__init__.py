@@ -43,6 +43,7 @@ from bench.errors import BadInput
 from bench.importers import csvfile, gmr, mjlab, ours
 from bench.importers.mapping import Mapping, Raw, choose_robot, documented_joint_order, map_joints
 from bench.importers.npzfile import is_archive, read_npz
+from bench.limits import check_duration, check_frames, read_bytes, regular_file
 from bench.motion import Motion
 
 # the importers, in the order their `sniff` is asked (our own npz before mjlab's)
@@ -133,11 +134,7 @@ def detect_format(path: str | Path) -> str:
     named = next((m for m in IMPORTERS if suffix in m.SUFFIXES), None)
     if named is not None:
         return named.FORMAT
-    try:
-        with path.open("rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise BadInput(f"cannot read ({exc.strerror or exc})", path) from None
+    head = read_bytes(path, "motion file")[:4]  # a regular file within the size limit (bench.limits)
     for m in IMPORTERS:
         if hasattr(m, "sniff") and m.sniff(path, head):
             return m.FORMAT
@@ -157,14 +154,15 @@ def load_motion_file(
     """Read a motion file as the upper-body Motion of `robot` (a name, a Robot, or None: the robot
     the file names, else the only robot whose joints fit). BadInput for any bad input."""
     path = Path(path)
-    if not path.is_file():
-        raise BadInput("no such file", path)
+    regular_file(path, "motion file")
     fmt = detect_format(path) if format == "auto" else format
     raw = _importer(fmt).read(path, fps)
     rob = choose_robot(path, robot, raw)
     n_cols = len(raw.motion.joint_names) if raw.motion is not None else raw.q.shape[1]
     mapping = map_joints(path, rob, raw, n_cols)
     if raw.motion is not None:
+        check_frames(path, len(raw.motion.frame_times))
+        check_duration(path, raw.motion.duration_s)
         motion = _select_spline(raw.motion, rob, mapping)
         frames = len(motion.frame_times)
         rate = (frames - 1) / motion.duration_s if motion.duration_s > 0 else float("nan")
@@ -196,6 +194,8 @@ def _from_samples(path: Path, robot: Any, raw: Raw, mapping: Mapping, fmt: str) 
     q, n = raw.q, len(raw.q)
     if n < 4:
         raise BadInput(f"{n} frames: a motion needs at least 4 (the interpolation is cubic)", path)
+    check_frames(path, n)
+    check_duration(path, (n - 1) / raw.fps, f"{n} frames at {raw.fps:g} fps")
     rest = _rest(robot)
     upper = tuple(robot.upper_joint_names)
     cols = [q[:, mapping.columns[j]] if j in mapping.columns else np.full(n, rest[j]) for j in upper]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import BadInput
+from bench.limits import check_npz
 
 
 def is_archive(path: Path, head: bytes) -> bool:
@@ -16,6 +17,7 @@ def is_archive(path: Path, head: bytes) -> bool:
 
 
 def read_npz(path: Path) -> dict[str, np.ndarray]:
+    check_npz(path)  # within MAX_NPZ_BYTES once decompressed (bench.limits)
     try:
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
