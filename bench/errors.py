@@ -24,3 +24,10 @@ class BadInput(Exception):
             where = self.file if self.line is None else f"{self.file}:{self.line}"
             where += ": "
         return f"{where}{self.message}"
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line of at most 400 characters: a BadInput's own message, else
+    `Type: message` (a run's `error`)."""
+    text = str(exc) if isinstance(exc, BadInput) else f"{type(exc).__name__}: {exc}"
+    return " ".join(text.split())[:400] or type(exc).__name__

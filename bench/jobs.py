@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.jsonable import plain
 
 KEY_LENGTH = 20  # hex digits of the sha256 kept in run_key
 
@@ -154,7 +155,7 @@ def expand_jobs(
     for m in suite.methods:
         method = method_registry.get(m.method)
         cfg = method_registry.make_config(method, dict(m.overrides))
-        configs[m.label] = _plain(method_registry.config_dict(cfg))
+        configs[m.label] = plain(method_registry.config_dict(cfg))
     replay = dict(suite.replay)
     _check_replay_settings(replay, suite.source)
     jobs: list[Job] = []
@@ -278,8 +279,3 @@ def _match_external(folder: Path, cid: str, robot: str) -> Path | None:
 
     found = match_external(Path(folder), cid, robot=robot)
     return Path(found) if found else None
-
-
-def _plain(obj: Any) -> Any:
-    """JSON-plain copy (tuples to lists) so keys and rows compare equal after a round trip."""
-    return json.loads(json.dumps(obj, default=str))

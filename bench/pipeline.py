@@ -17,9 +17,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 import methods
+from bench import progress
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
-from bench.errors import BadInput
+from bench.errors import BadInput, one_line
 from bench.motion import save_motion
 from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity
 from bench.problem import Problem
@@ -63,6 +64,7 @@ def retarget_clip(
     sigma: float = DEFAULT_SIGMA,
     sources: Sources = PLAIN,
 ) -> Retargeted:
+    progress.stage("clip")
     human = sources.load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
     return retarget_human(human, robot_name, method_name, overrides, sigma, sources)
 
@@ -79,16 +81,20 @@ def retarget_human(
     method = methods.get(method_name)
     config = methods.make_config(method, overrides if isinstance(overrides, dict) else list(overrides))
     robot = load_robot(robot_name)
+    progress.stage("reference")
     problem = sources.build_problem(human, robot, sigma=sigma)
+    progress.stage("solve")
     t0 = time.perf_counter()
     try:
         result = method.retarget(problem, config)
         _validate(problem, result)
     except Exception as exc:  # noqa: BLE001 - a failing method is a result, not a crash
-        result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
+        result = MethodResult("failed", None, 0, time.perf_counter() - t0, one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
+        progress.stage("plan_check")
         plan = check_plan(problem.model, problem.limits, result.motion)
+        progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
     return Retargeted(human, robot, problem, result, plan, fid, record)
@@ -147,11 +153,6 @@ def _record(human, robot: str, method: str, result: MethodResult, plan, fid) -> 
         "plan": {k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
         "fidelity": {k: (float(getattr(fid, k)) if fid is not None else nan) for k in FIDELITY_KEYS},
     }
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc) if isinstance(exc, BadInput) else f"{type(exc).__name__}: {exc}"
-    return " ".join(text.split())[:400] or type(exc).__name__
 
 
 def _versions() -> dict[str, str]:

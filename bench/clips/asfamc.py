@@ -437,11 +437,15 @@ SIDECAR_SUFFIXES = (".asf",)
 
 def asf_for(amc: Path) -> Path | None:
     """The ASF skeleton of an AMC file in the same folder: `SS_TT.amc` -> `SS.asf`, else `SS_TT.asf`."""
-    for stem in (amc.stem.split("_")[0], amc.stem):
-        for suffix in (".asf", ".ASF"):
-            path = amc.with_name(stem + suffix)
-            if path.is_file():
-                return path
+    folders = [amc.parent]
+    if amc.is_symlink():  # a clip set of links: the skeleton may sit beside the link's target
+        folders.append(amc.resolve().parent)
+    for folder in folders:
+        for stem in (amc.stem.split("_")[0], amc.stem):
+            for suffix in (".asf", ".ASF"):
+                path = folder / (stem + suffix)
+                if path.is_file():
+                    return path
     return None
 
 
