@@ -27,7 +27,8 @@ class BadInput(Exception):
 
 
 def one_line(exc: BaseException) -> str:
-    """An exception as one line of at most 400 characters: a BadInput's own message, else
-    `Type: message` (a run's `error`)."""
+    """An exception as a row's `error`: BadInput as its message, anything else with its type; one
+    line of at most 400 characters."""
     text = str(exc) if isinstance(exc, BadInput) else f"{type(exc).__name__}: {exc}"
-    return " ".join(text.split())[:400] or type(exc).__name__
+    text = " ".join(text.split())
+    return text[:400] if text else type(exc).__name__

@@ -21,12 +21,14 @@ from bench import progress
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput, one_line
+from bench.imitation import plan_imitation
 from bench.motion import save_motion
 from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity
 from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.rnea import torques
 from bench.robots import load_robot
+from bench.verdict import within_limits
 from methods import MethodResult
 
 PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
@@ -97,6 +99,9 @@ def retarget_human(
         progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
+    record["plan"]["within_limits"] = within_limits(plan)  # bench.verdict: the tolerance stated there
+    if fid is not None:  # the field's metrics beside ours (bench.imitation)
+        record["fidelity"].update(plan_imitation(problem, result.motion))
     return Retargeted(human, robot, problem, result, plan, fid, record)
 
 
@@ -114,6 +119,7 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
         solve_time_s=run.result.solve_time_s,
         solver_log=run.result.log,
         sigma=run.problem.sigma,
+        clip_path=str(Path(run.human.path).resolve()),  # lets a standalone `replay` draw the human
         plan=dict(run.record["plan"]),
         fidelity=dict(run.record["fidelity"]),
         versions=_versions(),

@@ -155,6 +155,9 @@ def _external(job: Job, row: dict[str, Any]) -> None:
         }
     )
     row.update(_prefixed("plan", plan))
+    from bench.verdict import within_limits
+
+    row["plan_within_limits"] = within_limits(plan)
     # Fidelity needs q(t_n) for the clip's frames: only when the file keeps the clip's timing
     # (duration within 5%), comparing at the clip's frame times from the file's start.
     if clip_s > 0 and abs(motion.duration_s - clip_s) <= 0.05 * clip_s:
@@ -162,6 +165,9 @@ def _external(job: Job, row: dict[str, Any]) -> None:
 
         aligned = replace(motion, frame_times=motion.t_start + np.asarray(problem.times) * motion.duration_s / clip_s)
         row.update(_prefixed("fidelity", fidelity(problem, aligned)))
+        from bench.imitation import plan_imitation
+
+        row.update(_prefixed("fidelity", plan_imitation(problem, aligned)))
     else:
         row.update({"fidelity_joint_rmse_rad": math.nan, "fidelity_keypoint_rmse_m": math.nan})
     row["import_format"] = imported.format
@@ -237,7 +243,7 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
         tmp.parent.mkdir(parents=True, exist_ok=True)
     result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
     for key, value in dict(result.metrics).items():
-        if isinstance(value, str) or key == "robot":  # descriptions, not metrics
+        if (isinstance(value, str) and key != "fall_reason") or key == "robot":  # descriptions, not metrics
             continue
         row[f"sim_{key}"] = _cell(value)
     written = Path(result.rrd_path) if getattr(result, "rrd_path", None) else tmp
