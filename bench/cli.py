@@ -38,12 +38,12 @@ ClipsOpt = Annotated[
 ]
 
 
-class Format(StrEnum):
-    auto = "auto"
-    npz = "npz"
-    gmr = "gmr"
-    csv = "csv"
-    mjlab = "mjlab"
+# a plain name, not a list of choices: the importers are a table (bench.importers) that may grow,
+# and an unknown name is bad input there ("unknown format ... (formats: auto, ...)", exit 2)
+FormatOpt = Annotated[
+    str,
+    typer.Option("--format", help="Motion file format: auto, or an importer's (npz, gmr, csv, mjlab, ...)."),
+]
 
 
 class Balance(StrEnum):
@@ -141,7 +141,7 @@ def retarget(
 def replay(
     file: Path,
     robot: Annotated[str | None, typer.Option("--robot", help="Robot (default: from the file).")] = None,
-    format: Annotated[Format, typer.Option("--format", help="Motion file format.")] = Format.auto,
+    format: FormatOpt = "auto",
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate of a CSV/GMR file.")] = None,
     rrd: Annotated[Path | None, typer.Option("--rrd", help="Write a rerun recording here.")] = None,
     balance: Annotated[
@@ -155,21 +155,21 @@ def replay(
     """Replay a motion in MuJoCo under PD control within the torque limits, and score it."""
     from bench.commands.replay import replay as run
 
-    run(file, robot, format.value, fps, rrd, json, balance.value, clip=clip)
+    run(file, robot, format, fps, rrd, json, balance.value, clip=clip)
 
 
 @app.command()
 def check(
     file: Path,
     robot: Annotated[str | None, typer.Option("--robot", help="Robot (default: from the file).")] = None,
-    format: Annotated[Format, typer.Option("--format", help="Motion file format.")] = Format.auto,
+    format: FormatOpt = "auto",
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate of a CSV/GMR file.")] = None,
     json: JsonOpt = False,
 ) -> None:
     """The independent 1 kHz plan check of a motion file (torque, velocity, position limits)."""
     from bench.commands.check import check as run
 
-    run(file, robot, format.value, fps, json)
+    run(file, robot, format, fps, json)
 
 
 @app.command()

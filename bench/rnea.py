@@ -10,11 +10,19 @@ import numpy as np
 import pinocchio as pin
 
 
-def torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """RNEA inverse dynamics for every row: tau [T, nv]."""
-    data = model.createData()
+def torques(
+    model: pin.Model,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    data: pin.Data | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """RNEA inverse dynamics for every row: tau [T, nv] (into `out` when given; `data`: a
+    pinocchio Data of `model` to reuse, else a new one)."""
+    data = model.createData() if data is None else data
     q, qd, qdd = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd))
-    tau = np.empty((len(q), model.nv))
+    tau = np.empty((len(q), model.nv)) if out is None else out
     rnea = pin.rnea
     for i in range(len(q)):
         tau[i] = rnea(model, data, q[i], qd[i], qdd[i])

@@ -39,7 +39,7 @@ from bench.motion import Motion
 from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
-from bench.rnea import rnea_derivatives
+from bench.rnea import rnea_derivatives, torques
 from bench.smoothmove import PEAK_TO_MEAN_SPEED
 from bench.statics import static_ratio as _static_over
 from methods import MethodResult
@@ -84,9 +84,7 @@ class Config:
 
 
 def _rnea_all(model, data, q, v, a, out):
-    for i in range(len(q)):
-        out[i] = pin.rnea(model, data, q[i], v[i], a[i])
-    return out
+    return torques(model, q, v, a, data, out)  # the house's batched RNEA (bench.rnea)
 
 
 class BatchKinematics:

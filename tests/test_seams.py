@@ -67,7 +67,7 @@ def test_a_registered_clip_format_is_read_found_listed_and_keyed(mocap: Path, tm
     assert again.run_key != job.run_key  # the sidecar's bytes are in the key
 
 
-def test_a_registered_importer_is_detected_read_and_accepted_by_suites(tsv, mocap: Path, tmp_path: Path):
+def test_a_registered_importer_is_detected_read_and_accepted_by_suites(tsv, mocap: Path, tmp_path: Path, capsys):
     robot = load_robot("g1")
     names = robot.upper_joint_names
     times = np.arange(40) / fake_importer.FPS
@@ -86,6 +86,10 @@ def test_a_registered_importer_is_detected_read_and_accepted_by_suites(tsv, moca
     assert load_suite(tmp_path / "s.toml").external[0].format == "tsv"
     with pytest.raises(BadInput, match="formats: auto, npz, gmr, csv, mjlab, tsv"):
         importers.load_motion_file(path, format="bogus")
+    assert main(["check", str(path), "--format", "tsv", "--json"]) == 0  # the command takes it too
+    checked = json.loads(capsys.readouterr().out)
+    assert checked["format"] == "tsv" and checked["plan"]["max_torque_ratio"] > 0
+    assert main(["check", str(path), "--format", "bogus"]) == 2
 
 
 def test_registering_twice_is_refused(mocap, tsv):
