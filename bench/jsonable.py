@@ -6,6 +6,7 @@ shape of a stored row is decided by a module the run key hashes (bench.jobs.code
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -29,3 +30,8 @@ def to_jsonable(obj: Any) -> Any:
     if hasattr(obj, "__fspath__"):
         return str(obj)
     return obj
+
+
+def plain(obj: Any) -> Any:
+    """JSON-plain copy (tuples to lists) so keys and rows compare equal after a round trip."""
+    return json.loads(json.dumps(obj, default=str))

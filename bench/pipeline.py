@@ -20,7 +20,7 @@ import methods
 from bench import progress
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
-from bench.errors import BadInput
+from bench.errors import BadInput, one_line
 from bench.imitation import plan_imitation
 from bench.motion import save_motion
 from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity
@@ -95,7 +95,7 @@ def retarget_human(
     except BadInput:
         raise  # a setting or an input the method refuses: the user's to fix (exit 2), not a result
     except Exception as exc:  # noqa: BLE001 - a failing method is a result, not a crash
-        result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
+        result = MethodResult("failed", None, 0, time.perf_counter() - t0, one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
         progress.stage("plan_check")
@@ -184,11 +184,6 @@ def _record(human, robot: str, method: str, result: MethodResult, plan, fid) -> 
         "plan": {k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
         "fidelity": {k: (float(getattr(fid, k)) if fid is not None else nan) for k in FIDELITY_KEYS},
     }
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc) if isinstance(exc, BadInput) else f"{type(exc).__name__}: {exc}"
-    return " ".join(text.split())[:400] or type(exc).__name__
 
 
 def _versions() -> dict[str, str]:
