@@ -295,62 +295,72 @@ def _check_config(cfg: Config) -> None:
             raise BadInput(f"toppra: {msg}")
 
 
-def retarget(problem: Problem, cfg: Config) -> MethodResult:
-    t0 = time.perf_counter()
+class Retimed(NamedTuple):
+    status: str  # ok, not_converged or infeasible
+    motion: Motion | None  # the re-timed path (None when infeasible)
+    message: str
+    attempts: list[Attempt]  # every try, the last one's motion is `motion`
+
+
+def retime(problem: Problem, path_spline, cfg: Config) -> Retimed:
+    """The path q(s), s the clip's time on [0, duration], re-timed by TOPP-RA until the 1 kHz
+    check passes (see the module docstring)."""
     _check_config(cfg)
-    kin = methods.get("kinematic")
-    base = kin.retarget(problem, methods.make_config(kin))
-    t_path = time.perf_counter() - t0
-    path = ClipClockPath(base.motion.spline)
+    path = ClipClockPath(path_spline)
     names = problem.joint_names
-    log: dict = {"path_solve_s": t_path, "path_log": base.log}
-
-    def done(status, motion, message, iterations):
-        log["timings_s"] = {"path": t_path, "total": time.perf_counter() - t0}
-        return MethodResult(status, motion, iterations, time.perf_counter() - t0, message, log)
-
     grid = path_grid(problem.times, cfg.grid_per_frame)
     static = static_ratios(problem, path.spline(grid))
     if static.max() > 1.0:
         i, j = np.unravel_index(int(np.argmax(static)), static.shape)
-        clip_path = replace(base.motion, method="toppra", meta={"not_retimed": "infeasible"})
         msg = (
             f"holding the path still at clip time {grid[i]:.3f} s needs {static[i, j]:.2f} x "
             f"the torque limit of {names[j]}: no timing can meet it"
         )
-        return done("infeasible", clip_path, msg, 0)
+        return Retimed("infeasible", None, msg, [])
     margin = np.full(len(grid), cfg.margin)
-    tries: list[dict] = []
-    log["tries"] = tries
-    best = None
+    attempts: list[Attempt] = []
     for k in range(cfg.max_tries):
-        ts = time.perf_counter()
         a = attempt(problem, path, grid, margin, cfg)
-        tries.append(a.summary() | {"time_s": time.perf_counter() - ts})
+        attempts.append(a)
         if a.motion is None:
-            clip_path = replace(base.motion, method="toppra", meta={"not_retimed": "infeasible"})
-            return done("infeasible", clip_path, a.message, len(tries))
-        best = a
+            return Retimed("infeasible", None, a.message, attempts)
         if a.passed():
-            break
+            return Retimed("ok", a.motion, "", attempts)
         # where a 1 kHz sample breaks a limit: first a finer grid there; from try `refine_tries`
         # on (what the grid cannot fix: the clock's window, the spline between nodes) also the
         # margins there, by the ratio found
         if k >= cfg.refine_tries:
             margin = shrink(grid, margin, a.s_over, a.r_over, cfg.margin_step, cfg.min_margin)
         grid, margin = refine(grid, margin, a.s_over)
-    motion = best.motion
-    stretch = motion.duration_s / problem.duration_s
-    log.update(time_stretch=stretch, clock_window_s=cfg.window_s, spline_coefficients=int(motion.spline.c.size))
-    motion.meta.update({"solver": "toppra", "time_stretch": stretch, "config": vars(cfg)})
-    if best.passed():
-        return done("ok", motion, "", len(tries))
-    what = "torque" if best.torque_ratio >= best.velocity_ratio else "velocity"
+    what = "torque" if a.torque_ratio >= a.velocity_ratio else "velocity"
     msg = (
-        f"{what} limit not met at 1 kHz after {len(tries)} TOPP-RA tries (torque x{best.torque_ratio:.3f}, "
-        f"velocity x{best.velocity_ratio:.3f}, smallest margin {best.margin.min():.3f})"
+        f"{what} limit not met at 1 kHz after {len(attempts)} TOPP-RA tries (torque x{a.torque_ratio:.3f}, "
+        f"velocity x{a.velocity_ratio:.3f}, smallest margin {a.margin.min():.3f})"
     )
-    return done("not_converged", motion, msg, len(tries))
+    return Retimed("not_converged", a.motion, msg, attempts)
+
+
+def retarget(problem: Problem, cfg: Config) -> MethodResult:
+    t0 = time.perf_counter()
+    _check_config(cfg)
+    kin = methods.get("kinematic")
+    base = kin.retarget(problem, methods.make_config(kin))
+    t_path = time.perf_counter() - t0
+    out = retime(problem, base.motion.spline, cfg)
+    motion = out.motion
+    if motion is None:  # nothing to re-time: the kinematic plan as it is, on the clip's clock
+        motion = replace(base.motion, method="toppra", meta={"not_retimed": out.message})
+    stretch = motion.duration_s / problem.duration_s
+    motion.meta.update({"solver": "toppra", "time_stretch": stretch, "config": vars(cfg)})
+    log = {
+        "tries": [a.summary() for a in out.attempts],
+        "time_stretch": stretch,
+        "clock_window_s": cfg.window_s,
+        "spline_coefficients": int(np.asarray(motion.spline.c).size),
+        "path_log": base.log,
+        "timings_s": {"path": t_path, "total": time.perf_counter() - t0},
+    }
+    return MethodResult(out.status, motion, len(out.attempts), time.perf_counter() - t0, out.message, log)
 
 
 class _Toppra:
