@@ -12,9 +12,10 @@ at rest at s_0 (time 0) and ends at rest at s_N (time `duration_s`), with zero a
 both ends: the window reaches into the rest held before and after.
 
 `retimed_spline` samples q(s(t)), its velocity and acceleration exactly (chain rule) at nodes
-that include the times of chosen path points (the clip frames) and joins them by quintic
-Hermite pieces (C2: position, velocity and acceleration match at every node), as a scipy
-BSpline; its control points are clipped to the position box, so (convex hull) it never leaves it.
+that include the times of chosen path points (the clip frames, where the path has its knots)
+and the clock's kinks (`spline_nodes`), and joins them by quintic Hermite pieces (C2: position,
+velocity and acceleration match at every node), as a scipy BSpline; its control points are
+clipped to the position box, so (convex hull) it never leaves it.
 """
 
 from __future__ import annotations
@@ -97,6 +98,23 @@ def nodes_between(times: np.ndarray, max_dt: float) -> np.ndarray:
     pieces = np.maximum(1, np.ceil(np.diff(times) / max_dt - 1e-9)).astype(int)
     parts = [a + (b - a) * np.arange(n) / n for a, b, n in zip(times[:-1], times[1:], pieces, strict=True)]
     return np.concatenate([*parts, times[-1:]])
+
+
+def spline_nodes(clock: Clock, keep: np.ndarray, max_dt: float, min_dt: float = 1e-4) -> np.ndarray:
+    """Nodes for `retimed_spline`: the times `keep` (the frames), the clock's kinks (its
+    acceleration is linear between the grid times +- half the window, so q(s(t)) is smooth between
+    these nodes and the path's own knots), none closer than min_dt to a kept one, and more where
+    two are further apart than max_dt."""
+    keep = np.asarray(keep, float)
+    w = clock.window_s / 2.0
+    kinks = np.concatenate([clock.grid_times - w, clock.grid_times + w])
+    kinks = np.unique(kinks[(kinks > min_dt) & (kinks < clock.duration_s - min_dt)])
+    i = np.clip(np.searchsorted(keep, kinks), 1, len(keep) - 1)
+    far = np.minimum(np.abs(kinks - keep[i - 1]), np.abs(kinks - keep[i])) >= min_dt
+    kinks = kinks[far]
+    if len(kinks) > 1:  # and none closer than min_dt to each other
+        kinks = kinks[np.concatenate([[True], np.diff(kinks) >= min_dt])]
+    return nodes_between(np.union1d(keep, kinks), max_dt)
 
 
 def retimed_spline(

@@ -34,7 +34,7 @@ from toppra.constraint import DiscretizationType
 from toppra.constraint.linear_constraint import LinearConstraint, canlinear_colloc_to_interpolate
 
 import methods
-from bench.clock import Clock, Profile, nodes_between, retimed_spline
+from bench.clock import Clock, Profile, retimed_spline, spline_nodes
 from bench.errors import BadInput
 from bench.motion import Motion
 from bench.plancheck import check_plan, sample_times, torques
@@ -49,13 +49,13 @@ RATE_TOL = 1e-6  # the clock may not run faster than the clip by more than this
 @dataclass(frozen=True)
 class Config:
     grid_per_frame: int = 1  # TOPP-RA grid points per clip frame interval (to start with)
-    margin: float = 0.99  # first try: TOPP-RA aims at this fraction of each speed and torque limit
+    margin: float = 0.995  # first try: TOPP-RA aims at this fraction of each speed and torque limit
     refine_tries: int = 1  # tries that only refine the grid where the 1 kHz check breaks a limit
     margin_step: float = 0.99  # after those, also the margin there <- margin / ratio x margin_step
     min_margin: float = 0.5  # never shrink the limits below this fraction
     max_tries: int = 8
     window_s: float = 0.005  # the clock's box window, s (C2 smoothing of the path acceleration)
-    node_dt: float = 0.005  # largest spacing of the output spline's nodes, s
+    node_dt: float = 0.02  # largest spacing of the output spline's nodes, s (beside the frames and kinks)
     check_rate_hz: float = 1000.0
 
 
@@ -71,7 +71,8 @@ class Attempt(NamedTuple):
     position_violation_rad: float
     max_rate: float
     message: str  # why TOPP-RA found no timing ("" when it did)
-    s_over: np.ndarray  # path points where the 1 kHz samples break a limit (empty when none)
+    t_over: np.ndarray  # times of the 1 kHz samples that break a limit (empty when none)
+    s_over: np.ndarray  # and their path points
     r_over: np.ndarray  # and by how much: max over joints of value / limit there
 
     def passed(self) -> bool:
@@ -209,11 +210,11 @@ def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.
     profile, why = solve_profile(problem, path, grid, margin)
     nan = float("nan")
     if profile is None:
-        return Attempt(None, None, margin, grid, nan, nan, nan, nan, why, np.array([]), np.array([]))
+        return Attempt(None, None, margin, grid, nan, nan, nan, nan, why, np.array([]), np.array([]), np.array([]))
     clock = Clock(profile, cfg.window_s)
     lim = problem.limits
     frame_times = clock.times_at(problem.times)
-    spline = retimed_spline(path.spline, clock, nodes_between(frame_times, cfg.node_dt), lim.q_min, lim.q_max)
+    spline = retimed_spline(path.spline, clock, spline_nodes(clock, frame_times, cfg.node_dt), lim.q_min, lim.q_max)
     motion = Motion(
         joint_names=tuple(problem.joint_names),
         spline=spline,
@@ -226,11 +227,10 @@ def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.
     chk = check_plan(problem.model, lim, motion, cfg.check_rate_hz)
     tau = sample_times(motion, cfg.check_rate_hz)
     rate = float(clock(tau, 1).max())
-    s_over = r_over = np.array([])
+    t_over = r_over = np.array([])
     if max(chk.max_torque_ratio, chk.max_velocity_ratio) > 1.0:
         ratio = limit_ratios(problem, motion, tau)
-        over = ratio > 1.0
-        s_over, r_over = clock(tau[over]), ratio[over]
+        t_over, r_over = tau[ratio > 1.0], ratio[ratio > 1.0]
     return Attempt(
         motion,
         clock,
@@ -241,7 +241,8 @@ def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.
         chk.max_position_violation_rad,
         rate,
         "",
-        s_over,
+        t_over,
+        clock(t_over),
         r_over,
     )
 
@@ -272,13 +273,15 @@ def refine(grid: np.ndarray, margin: np.ndarray, s_over: np.ndarray, parts: int 
     return np.concatenate([grid, new])[order], np.concatenate([margin, new_m])[order]
 
 
-def shrink(grid: np.ndarray, margin: np.ndarray, s_over: np.ndarray, r_over: np.ndarray, step: float, floor: float):
-    """Margins of the grid points around each violating sample divided by its ratio, x step."""
+def shrink(grid, margin, s_lo, s_hi, r_over, step: float, floor: float) -> np.ndarray:
+    """The margins of the grid points from s_lo[k] to s_hi[k] (the path the clock's window mixes
+    into violating sample k), and one interval beyond, divided by that sample's ratio, x step."""
+    lo = np.clip(np.searchsorted(grid, s_lo, side="right") - 2, 0, len(grid) - 1)
+    hi = np.clip(np.searchsorted(grid, s_hi, side="left") + 1, 0, len(grid) - 1)
+    idx = np.concatenate([np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)])
+    ratio = np.repeat(r_over, hi - lo + 1)
     out = margin.copy()
-    iv = _marked(grid, s_over)
-    pts = np.concatenate([iv, iv + 1], axis=1)  # both ends of each interval
-    want = np.repeat(r_over[:, None], pts.shape[1], axis=1)
-    np.minimum.at(out, pts.ravel(), (margin[pts] / want * step).ravel())
+    np.minimum.at(out, idx, margin[idx] / ratio * step)
     return np.maximum(out, floor)
 
 
@@ -330,7 +333,8 @@ def retime(problem: Problem, path_spline, cfg: Config) -> Retimed:
         # on (what the grid cannot fix: the clock's window, the spline between nodes) also the
         # margins there, by the ratio found
         if k >= cfg.refine_tries:
-            margin = shrink(grid, margin, a.s_over, a.r_over, cfg.margin_step, cfg.min_margin)
+            lo, hi = a.clock(a.t_over - cfg.window_s), a.clock(a.t_over + cfg.window_s)
+            margin = shrink(grid, margin, lo, hi, a.r_over, cfg.margin_step, cfg.min_margin)
         grid, margin = refine(grid, margin, a.s_over)
     what = "torque" if a.torque_ratio >= a.velocity_ratio else "velocity"
     msg = (
