@@ -11,10 +11,13 @@
 3. The profile becomes a C2 clock s(t) by a box window (bench.clock: the average keeps sd <= 1
    and ends at rest with zero acceleration), and q(s(t)) a quintic C2 B-spline through its exact
    position, velocity and acceleration at the re-timed frames and nodes between them.
-4. Certification: the independent 1 kHz plan check. TOPP-RA holds its constraints at grid points
-   only and the window moves the accelerations a little, so a check that fails shrinks the
-   margin by the worst ratio found (times `margin_step`) and doubles the grid, up to `max_tries`;
-   `not_converged` after that.
+4. Certification: the independent 1 kHz plan check (speed and torque <= 1.005 x the limits,
+   position within 1e-6 rad, clock rate <= 1 + 1e-6). TOPP-RA holds its constraints at grid
+   points only, and the window mixes neighbouring accelerations, so where a 1 kHz sample breaks
+   a limit the grid is split finer (each interval there and its neighbours into 4) and, from the
+   second retry on, the margin of the grid points the window reaches from there is divided by
+   the ratio found (x `margin_step`): limits shrink only where they were broken. `max_tries`
+   solves, then `not_converged`.
 `infeasible` when holding some path point still needs more than a joint's torque limit (no
 timing can help: at sd = 0 the torque is gravity alone), naming the joint and the clip time, or
 when TOPP-RA finds no timing at all; the kinematic plan (clip timing) is then returned as is.
@@ -22,6 +25,7 @@ when TOPP-RA finds no timing at all; the kinematic plan (clip timing) is then re
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -44,6 +48,9 @@ from methods import MethodResult
 CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %), as alm
 CERTIFY_Q_TOL = 1e-6  # rad
 RATE_TOL = 1e-6  # the clock may not run faster than the clip by more than this
+
+# toppra logs a warning for each failed stage; the status message reports a failure, once
+logging.getLogger("toppra").setLevel(logging.ERROR)
 
 
 @dataclass(frozen=True)
@@ -194,14 +201,22 @@ def solve_profile(
 ) -> tuple[Profile | None, str]:
     """TOPP-RA on `grid` with speed, torque and clock-rate limits (each limit x margin[i] at grid
     point i); (None, why) when it finds no timing."""
-    toppra.setup_logging("CRITICAL")  # its warnings are ours to report, as one line
     cons = [SpeedLimits(problem.limits.qd_max, margin), TorqueLimits(problem, margin)]
     solver = toppra.algorithm.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
     _, sd, _, K = solver.compute_parameterization(0.0, 0.0, return_data=True)
     if sd is None or np.any(~np.isfinite(sd)):
-        bad = np.flatnonzero(np.isnan(K).any(axis=1)) if K is not None else np.array([], int)
-        i = int(bad.max()) if len(bad) else 0
-        return None, f"TOPP-RA finds no timing through clip time {grid[i]:.3f} s (controllable set empty)"
+        if K is not None and np.isnan(K).any():  # the backward pass: no speed at i reaches the end
+            i = int(np.flatnonzero(np.isnan(K).any(axis=1)).max())
+        elif sd is not None:  # the forward pass stalled
+            i = max(int(np.flatnonzero(~np.isfinite(sd))[0]) - 1, 0)
+        else:
+            i = 0
+        static = static_ratios(problem, path.spline(grid[i : i + 1]))[0] / margin[i]
+        j = int(np.argmax(static))
+        return None, (
+            f"TOPP-RA finds no timing through clip time {grid[i]:.3f} s (tightest there: "
+            f"{problem.joint_names[j]}, static torque {static[j]:.2f} x its limit x margin)"
+        )
     return Profile(grid, sd**2), ""
 
 

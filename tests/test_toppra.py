@@ -199,3 +199,13 @@ def test_real_clip_keeps_the_kinematic_paths_fidelity_and_passes_the_check(clips
     again, _ = load_motion(path)
     t = np.linspace(0.0, res.motion.duration_s, 777)
     assert np.allclose(again.sample(t).qdd, res.motion.sample(t).qdd, atol=1e-9)
+
+
+def test_no_timing_within_the_margin_is_infeasible_naming_the_clip_time_and_joint():
+    model = one_joint("0 1 0", 2.0, 0.5, 0.01)  # m g l = 9.81 N m, needed at q = 0
+    # the path ends at rest at q = 0: holdable at the limit itself (9.81 <= 9.83) but not within
+    # TOPP-RA's margin of 0.995, and braking (qdd < 0) only adds to the gravity torque there
+    problem, path = line_problem(model, -0.3, 0.0, 0.2, 500.0, 100.0, 9.83)
+    out = retime(problem, path, Config())
+    assert out.status == "infeasible" and out.motion is None
+    assert out.message.startswith("TOPP-RA finds no timing through clip time") and "tightest there: j" in out.message
