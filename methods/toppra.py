@@ -211,11 +211,11 @@ def solve_profile(
             i = max(int(np.flatnonzero(~np.isfinite(sd))[0]) - 1, 0)
         else:
             i = 0
-        static = static_ratios(problem, path.spline(grid[i : i + 1]))[0] / margin[i]
+        static = static_ratios(problem, path.spline(grid[i : i + 1]))[0]
         j = int(np.argmax(static))
         return None, (
             f"TOPP-RA finds no timing through clip time {grid[i]:.3f} s (tightest there: "
-            f"{problem.joint_names[j]}, static torque {static[j]:.2f} x its limit x margin)"
+            f"{problem.joint_names[j]}, gravity alone {static[j]:.3f} x its limit, aimed at {margin[i]:.3f} x)"
         )
     return Profile(grid, sd**2), ""
 

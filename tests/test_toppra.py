@@ -174,9 +174,9 @@ def test_clock_is_c2_starts_and_ends_at_rest_and_keeps_its_bounds():
 
 @functools.cache
 def window_problem(clips_dir: str):
-    """2 s of the CMU punch clip at 30 fps on G1: short, and faster than G1's limits allow."""
+    """2 s of the CMU punch clip at 30 fps on Talos: short, and faster than its limits allow."""
     human = load_clip(Path(clips_dir) / "cmu_02_05_punch_strike.bvh").window(2.0, 4.0).subsample(4)
-    return build_problem(human, load_robot("g1"))
+    return build_problem(human, load_robot("talos"))
 
 
 def test_real_clip_keeps_the_kinematic_paths_fidelity_and_passes_the_check(clips_dir, tmp_path):
@@ -188,7 +188,9 @@ def test_real_clip_keeps_the_kinematic_paths_fidelity_and_passes_the_check(clips
     chk = check_plan(problem.model, problem.limits, res.motion)
     assert chk.max_torque_ratio <= CERTIFY_TOL and chk.max_velocity_ratio <= CERTIFY_TOL
     assert chk.max_position_violation_rad <= 1e-6
-    assert res.motion.duration_s >= problem.duration_s  # never faster than the human
+    # the kinematic plan is 3.9 x too fast for Talos' arm here: the re-timing has work to do
+    assert check_plan(problem.model, problem.limits, kin.motion).max_velocity_ratio > 2.0
+    assert res.motion.duration_s > 1.3 * problem.duration_s
     # same path: the frames are played at other times but in the same postures
     f_kin, f_top = fidelity(problem, kin.motion), fidelity(problem, res.motion)
     assert f_top.joint_rmse_rad == pytest.approx(f_kin.joint_rmse_rad, abs=1e-9)
