@@ -111,11 +111,14 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines + ([""] + notes if notes else []))
 
 
-def header() -> str:
+def git_commit() -> str:
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     except OSError:
-        commit = "?"
+        return "?"
+
+
+def header(commit: str) -> str:
     return (
         f"- date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, git {commit}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}\n"
@@ -135,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_json:
         print(table(json.loads(args.from_json.read_text())))
         return 0
+    commit = git_commit()  # the code that runs (taken before, not after, a long run)
     clips = [c for c in find_clips(clip_dirs(args.dir)) if c.suffix == ".bvh"]
     if args.clips:
         keep = args.clips.split(",")
@@ -155,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     text = table(rows)
     print(text)
     if args.md:
-        args.md.write_text("# toppra vs alm\n\n" + header() + "\n" + text + "\n")
+        args.md.write_text("# toppra vs alm\n\n" + header(commit) + "\n" + text + "\n")
     return 0
 
 

@@ -20,7 +20,7 @@ from scipy.interpolate import make_interp_spline
 from scipy.optimize import brentq
 
 from bench.clips import load_clip
-from bench.clock import Clock, Profile
+from bench.clock import Clock, Profile, retimed_spline, spline_nodes
 from bench.motion import load_motion, save_motion
 from bench.plancheck import check_plan, fidelity, torques
 from bench.problem import Limits, Problem
@@ -211,3 +211,22 @@ def test_no_timing_within_the_margin_is_infeasible_naming_the_clip_time_and_join
     out = retime(problem, path, Config())
     assert out.status == "infeasible" and out.motion is None
     assert out.message.startswith("TOPP-RA finds no timing through clip time") and "tightest there: j" in out.message
+
+
+def test_retimed_spline_matches_the_chain_rule_at_its_nodes_and_between():
+    s = np.linspace(0.0, 2.0, 21)
+    x = np.minimum(1.0, 4 * s * (2.0 - s))  # rest to sd = 1 and back to rest
+    clock = Clock(Profile(s, x), 0.01)
+    frames = np.linspace(0.0, 2.0, 41)
+    path = make_interp_spline(frames, np.column_stack([np.sin(3 * frames), frames**2 / 4]), k=3)
+    nodes = spline_nodes(clock, clock.times_at(frames), 0.02)
+    spl = retimed_spline(path, clock, nodes, np.full(2, -10.0), np.full(2, 10.0))
+    assert len(spl.t) == 12 + 3 * (len(nodes) - 2)  # C2 form: interior nodes three times
+    for t in (nodes, np.linspace(0.0, clock.duration_s, 3001)):
+        sv, sd, sdd = clock(t), clock(t, 1), clock(t, 2)
+        q, dq, ddq = path(sv), path(sv, nu=1), path(sv, nu=2)
+        assert np.allclose(spl(t), q, atol=1e-9)
+        assert np.allclose(spl(t, nu=1), dq * sd[:, None], atol=1e-6)
+        assert np.allclose(
+            spl(t, nu=2), ddq * sd[:, None] ** 2 + dq * sdd[:, None], atol=1e-3 if len(t) > len(nodes) else 1e-5
+        )
