@@ -81,6 +81,7 @@ class Attempt(NamedTuple):
     t_over: np.ndarray  # times of the 1 kHz samples that break a limit (empty when none)
     s_over: np.ndarray  # and their path points
     r_over: np.ndarray  # and by how much: max over joints of value / limit there
+    time_s: float  # this try's solve, smoothing, spline and check
 
     def passed(self) -> bool:
         return (
@@ -101,6 +102,7 @@ class Attempt(NamedTuple):
             "position_violation_rad": self.position_violation_rad,
             "max_clock_rate": self.max_rate,
             "message": self.message,
+            "time_s": self.time_s,
         }
 
 
@@ -222,10 +224,12 @@ def solve_profile(
 
 def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.ndarray, cfg: Config) -> Attempt:
     """Solve, smooth, build the motion and check it at 1 kHz."""
+    t0 = time.perf_counter()
     profile, why = solve_profile(problem, path, grid, margin)
     nan = float("nan")
     if profile is None:
-        return Attempt(None, None, margin, grid, nan, nan, nan, nan, why, np.array([]), np.array([]), np.array([]))
+        none = np.array([])
+        return Attempt(None, None, margin, grid, nan, nan, nan, nan, why, none, none, none, time.perf_counter() - t0)
     clock = Clock(profile, cfg.window_s)
     lim = problem.limits
     frame_times = clock.times_at(problem.times)
@@ -259,6 +263,7 @@ def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.
         t_over,
         clock(t_over),
         r_over,
+        time.perf_counter() - t0,
     )
 
 
