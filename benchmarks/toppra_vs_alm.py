@@ -6,10 +6,11 @@
 One Problem per clip x robot (bench.reference, as `mimicbench retarget` builds it), both methods
 on it with their default settings, each motion through the independent 1 kHz plan check and the
 time-normalised fidelity (bench.plancheck). Columns: status, time stretch (motion / clip
-duration), alm's own parts of it (Algorithm 1's velocity stretch, the torque stretch, the lead-in
-and lead-out from and to the rest postures), fidelity (joint RMSE rad, keypoint RMSE m; toppra's
-equals the kinematic plan's: same path), toppra's smallest margin, the plan check's worst
-velocity and torque ratios, and solve time (toppra's includes the kinematic path it re-times).
+duration; alm's also without its lead-in and lead-out), alm's parts of it (Algorithm 1's
+velocity stretch, the largest torque stretch of an interval, the lead-in + lead-out from and to
+the rest postures, s), fidelity (joint RMSE rad, keypoint RMSE m; toppra's equals the kinematic
+plan's: same path), toppra's smallest margin, the plan check's worst velocity and torque
+ratios, and solve time (toppra's includes the kinematic path it re-times, in brackets).
 `--clips` keeps the clips whose names contain one of the given strings (default: every .bvh clip
 on the search path: --dir, else $MIMICBENCH_CLIPS, else ../shared/clips).
 """
@@ -82,12 +83,21 @@ def run_one(problem, name: str) -> dict:
     return row
 
 
+def no_lead(row: dict) -> float | None:
+    """alm's stretch without its lead-in and lead-out (from and to the rest postures)."""
+    a, clip_s = row["alm"], row.get("clip_duration_s")
+    if clip_s is None or a.get("time_stretch") is None or a.get("lead_s") is None:
+        return None
+    return a["time_stretch"] - a["lead_s"] / clip_s
+
+
 def table(rows: list[dict]) -> str:
     def f(v, fmt):
         return "" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
     head = (
-        "| clip | robot | status toppra / alm | stretch toppra | stretch alm | alm: Alg. 1 / torque / lead s "
+        "| clip | robot | status toppra / alm | stretch toppra | stretch alm (without lead) "
+        "| alm: Alg. 1 / torque / lead s "
         "| joint RMSE rad toppra / alm | keypoint RMSE m toppra / alm | toppra min margin "
         "| vel. ratio toppra / alm | torque ratio toppra / alm | solve s toppra (path) / alm |"
     )
@@ -96,7 +106,7 @@ def table(rows: list[dict]) -> str:
         t, a = r["toppra"], r["alm"]
         lines.append(
             f"| {r['clip']} | {r['robot']} | {t['status']} / {a['status']} "
-            f"| {f(t.get('time_stretch'), '.3f')} | {f(a.get('time_stretch'), '.3f')} "
+            f"| {f(t.get('time_stretch'), '.3f')} | {f(a.get('time_stretch'), '.3f')} ({f(no_lead(r), '.3f')}) "
             f"| {f(a.get('algorithm1_stretch'), '.2f')} / {f(a.get('torque_stretch_max'), '.2f')} / "
             f"{f(a.get('lead_s'), '.2f')} "
             f"| {f(t.get('joint_rmse_rad'), '.4f')} / {f(a.get('joint_rmse_rad'), '.4f')} "
@@ -108,7 +118,25 @@ def table(rows: list[dict]) -> str:
             f"/ {f(a.get('solve_time_s'), '.1f')} |"
         )
     notes = [f"- {r['clip']} x {r['robot']}, {m}: {r[m]['message']}" for r in rows for m in METHODS if r[m]["message"]]
-    return "\n".join(lines + ([""] + notes if notes else []))
+    return "\n".join(lines + [""] + summary(rows) + ([""] + notes if notes else []))
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """Per robot: median (worst) time stretch of each method, and how often each is the slower."""
+    out = []
+    for robot in dict.fromkeys(r["robot"] for r in rows):
+        mine = [r for r in rows if r["robot"] == robot]
+        t = np.array([r["toppra"].get("time_stretch", np.nan) for r in mine], float)
+        a = np.array([r["alm"].get("time_stretch", np.nan) for r in mine], float)
+        b = np.array([np.nan if no_lead(r) is None else no_lead(r) for r in mine], float)
+        ok = [sum(r[m]["status"] == "ok" for r in mine) for m in METHODS]
+        out.append(
+            f"- {robot}: time stretch median (worst) toppra {np.nanmedian(t):.3f} ({np.nanmax(t):.3f}), "
+            f"alm {np.nanmedian(a):.3f} ({np.nanmax(a):.3f}), alm without lead "
+            f"{np.nanmedian(b) if np.isfinite(b).any() else np.nan:.3f}; alm slower on {int(np.sum(a > t))} "
+            f"of {len(mine)}; ok: toppra {ok[0]}, alm {ok[1]}"
+        )
+    return out
 
 
 def git_commit() -> str:
@@ -149,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         for robot in args.robots.split(","):
             t0 = time.perf_counter()
             problem = build_problem(human, load_robot(robot))
-            row = {"clip": clip.stem, "robot": robot, "problem_s": time.perf_counter() - t0}
+            row = {"clip": clip.stem, "robot": robot, "clip_duration_s": problem.duration_s}
+            row["problem_s"] = time.perf_counter() - t0
             for name in METHODS:
                 row[name] = run_one(problem, name)
             rows.append(row)
