@@ -10,7 +10,8 @@ duration; alm's also without its lead-in and lead-out), alm's parts of it (Algor
 velocity stretch, the largest torque stretch of an interval, the lead-in + lead-out from and to
 the rest postures, s), fidelity (joint RMSE rad, keypoint RMSE m; toppra's equals the kinematic
 plan's: same path), toppra's smallest margin, the plan check's worst velocity and torque
-ratios, and solve time (toppra's includes the kinematic path it re-times, in brackets).
+ratios, and solve time (toppra's includes the kinematic path it re-times, in brackets; the
+rows also keep each method's CPU time, `cpu_s`, fairer than wall time on a shared machine).
 `--clips` keeps the clips whose names contain one of the given strings (default: every .bvh clip
 on the search path: --dir, else $MIMICBENCH_CLIPS, else ../shared/clips).
 """
@@ -49,10 +50,10 @@ def clip_dirs(given: list[str]) -> list[Path]:
 
 def run_one(problem, name: str) -> dict:
     method = methods.get(name)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = method.retarget(problem, methods.make_config(method))
-    wall = time.perf_counter() - t0
-    row = {"status": res.status, "message": res.message, "solve_time_s": res.solve_time_s, "wall_s": wall}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # CPU time: fair on a shared machine
+    row = {"status": res.status, "message": res.message, "solve_time_s": res.solve_time_s, "wall_s": wall, "cpu_s": cpu}
     if res.motion is None:
         return row
     chk = check_plan(problem.model, problem.limits, res.motion)
