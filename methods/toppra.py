@@ -230,7 +230,11 @@ def attempt(problem: Problem, path: ClipClockPath, grid: np.ndarray, margin: np.
     if profile is None:
         none = np.array([])
         return Attempt(None, None, margin, grid, nan, nan, nan, nan, why, none, none, none, time.perf_counter() - t0)
-    clock = Clock(profile, cfg.window_s)
+    try:
+        clock = Clock(profile, cfg.window_s)
+    except ValueError as exc:  # two grid points in a row at rest: the path cannot be traversed
+        none = np.array([])
+        return Attempt(None, None, margin, grid, nan, nan, nan, nan, f"TOPP-RA: {exc}", none, none, none, 0.0)
     lim = problem.limits
     frame_times = clock.times_at(problem.times)
     spline = retimed_spline(path.spline, clock, spline_nodes(clock, frame_times, cfg.node_dt), lim.q_min, lim.q_max)
