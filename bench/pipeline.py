@@ -10,24 +10,41 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 import methods
+from bench import progress
 from bench.clips import load_clip
 from bench.clips.human import HumanMotion
 from bench.errors import BadInput
+from bench.imitation import plan_imitation
 from bench.motion import save_motion
-from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity, torques
+from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity
 from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
+from bench.rnea import torques
 from bench.robots import load_robot
+from bench.verdict import within_limits
 from methods import MethodResult
 
 PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
 FIDELITY_KEYS = ("joint_rmse_rad", "keypoint_rmse_m")
+
+
+class Sources(NamedTuple):
+    """Where a run reads its clip and builds its reference: the plain functions by default; the
+    runner's workers pass their caches (bench.runjob.WorkerCache) so that the methods of one
+    clip x robot share them."""
+
+    load_clip: Callable[..., HumanMotion] = load_clip
+    build_problem: Callable[..., Problem] = build_problem
+
+
+PLAIN = Sources()
 
 
 class Retargeted(NamedTuple):
@@ -47,9 +64,11 @@ def retarget_clip(
     overrides: tuple[str, ...] | list[str] | dict[str, Any] = (),
     asf: str | Path | None = None,
     sigma: float = DEFAULT_SIGMA,
+    sources: Sources = PLAIN,
 ) -> Retargeted:
-    human = load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
-    return retarget_human(human, robot_name, method_name, overrides, sigma)
+    progress.stage("clip")
+    human = sources.load_clip(Path(clip_path), asf=None if asf is None else Path(asf))
+    return retarget_human(human, robot_name, method_name, overrides, sigma, sources)
 
 
 def retarget_human(
@@ -58,12 +77,15 @@ def retarget_human(
     method_name: str,
     overrides: tuple[str, ...] | list[str] | dict[str, Any] = (),
     sigma: float = DEFAULT_SIGMA,
+    sources: Sources = PLAIN,
 ) -> Retargeted:
     """`retarget_clip` for a clip already read (e.g. a `HumanMotion.window` of one)."""
     method = methods.get(method_name)
     config = methods.make_config(method, overrides if isinstance(overrides, dict) else list(overrides))
     robot = load_robot(robot_name)
-    problem = build_problem(human, robot, sigma=sigma)
+    progress.stage("reference")
+    problem = sources.build_problem(human, robot, sigma=sigma)
+    progress.stage("solve")
     t0 = time.perf_counter()
     try:
         result = method.retarget(problem, config)
@@ -72,9 +94,14 @@ def retarget_human(
         result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
+        progress.stage("plan_check")
         plan = check_plan(problem.model, problem.limits, result.motion)
+        progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
+    record["plan"]["within_limits"] = within_limits(plan)  # bench.verdict: the tolerance stated there
+    if fid is not None:  # the field's metrics beside ours (bench.imitation)
+        record["fidelity"].update(plan_imitation(problem, result.motion))
     return Retargeted(human, robot, problem, result, plan, fid, record)
 
 
@@ -92,6 +119,7 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
         solve_time_s=run.result.solve_time_s,
         solver_log=run.result.log,
         sigma=run.problem.sigma,
+        clip_path=str(Path(run.human.path).resolve()),  # lets a standalone `replay` draw the human
         plan=dict(run.record["plan"]),
         fidelity=dict(run.record["fidelity"]),
         versions=_versions(),

@@ -21,7 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from bench.runner import Job
+from bench import progress
+from bench.errors import one_line
+from bench.jobs import Job
+from bench.jsonable import to_jsonable
 
 SERIES_HZ = 100.0
 SNAPSHOTS = 6
@@ -29,67 +32,98 @@ _RUNNER_REPLAY_KEYS = ("rrd", "timeseries")
 
 
 def execute(job: Job) -> dict[str, Any]:
-    if job.source == "external":
-        return _external(job)
-    return _method(job)
+    """The job's row. A stage that raises ends the run `failed`, naming the stage in
+    `failed_stage`, with every figure computed before it kept (plan check, fidelity)."""
+    row: dict[str, Any] = {}
+    tracker = _Stage()
+    with progress.listening(tracker):
+        try:
+            (_external if job.source == "external" else _method)(job, row)
+        except Exception as exc:  # noqa: BLE001 - one failing stage is a failed row, not a lost one
+            row.update(status="failed", error=one_line(exc), failed_stage=tracker.name)
+    if row.get("status") == "failed":
+        row.setdefault("failed_stage", tracker.name)
+    return row
 
 
-@functools.lru_cache(maxsize=4)
-def _human(clip_path: str, asf: str | None):
-    from bench.clips import load_clip
+class _Stage:
+    """Remembers the stage the job is in."""
 
-    return load_clip(Path(clip_path), asf=asf)
+    def __init__(self):
+        self.name = "start"
 
-
-_problems: dict[tuple, Any] = {}
-
-
-def _cached_problem(human, robot, sigma=None, **kwargs):
-    """bench.reference.build_problem, memoised per worker for the clip x robot it last ran (the
-    reference costs seconds on a long clip; the three methods of a clip x robot share it)."""
-    from bench.reference import build_problem
-
-    key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
-    if key not in _problems:
-        _problems.clear()  # one clip x robot at a time: the scheduler keeps them together
-        args = {} if sigma is None else {"sigma": sigma}
-        problem = build_problem(human, robot, **args, **kwargs)
-        for value in vars(problem).values():  # shared by several runs: no method may edit it
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-        _problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
-    return _problems[key][1]
+    def __call__(self, name: str, info: dict[str, Any]) -> None:
+        self.name = name
 
 
-@functools.cache
-def _install_caches() -> None:
-    """Route the pipeline's clip reading and reference building through the worker's caches."""
+class WorkerCache:
+    """A worker's clip and reference caches, passed to bench.pipeline as its `Sources`.
+
+    Clips: the last four read. References: the clip x robot this worker last ran (the reference
+    costs seconds on a long clip; the methods of a clip x robot share it, and the scheduler keeps
+    them on one worker). A cached reference is shared by several runs, so its arrays are made
+    read-only: no method may edit it."""
+
+    def __init__(self) -> None:
+        self.human = functools.lru_cache(maxsize=4)(self._read)
+        self._problems: dict[tuple, Any] = {}
+
+    @staticmethod
+    def _read(clip_path: str, asf: str | None):
+        from bench.clips import load_clip
+
+        return load_clip(Path(clip_path), asf=asf)
+
+    def load_clip(self, path, asf=None):
+        return self.human(str(path), None if asf is None else str(asf))
+
+    def build_problem(self, human, robot, sigma=None, **kwargs):
+        from bench.reference import build_problem
+
+        key = (id(human), robot.name, sigma, tuple(sorted(kwargs.items())))
+        if key not in self._problems:
+            self._problems.clear()  # one clip x robot at a time
+            args = {} if sigma is None else {"sigma": sigma}
+            problem = build_problem(human, robot, **args, **kwargs)
+            for value in vars(problem).values():
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            self._problems[key] = (human, problem)  # keeps `human` alive, so id(human) stays its own
+        return self._problems[key][1]
+
+    def sources(self):
+        from bench.pipeline import Sources
+
+        return Sources(load_clip=self.load_clip, build_problem=self.build_problem)
+
+
+_cache = WorkerCache()  # one per worker process (the jobs of a worker run one after another)
+
+
+def _method(job: Job, row: dict[str, Any]) -> None:
     from bench import pipeline
 
-    pipeline.load_clip = lambda path, asf=None: _human(str(path), None if asf is None else str(asf))
-    pipeline.build_problem = _cached_problem
-
-
-def _method(job: Job) -> dict[str, Any]:
-    from bench import pipeline
-
-    _install_caches()
-    rt = pipeline.retarget_clip(Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf)
-    row = flatten_record(rt.record)
+    sources = _cache.sources()
+    rt = pipeline.retarget_clip(
+        Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf, sources=sources
+    )
+    row.update(flatten_record(rt.record))
     motion = rt.result.motion
-    if motion is None:
+    if motion is None or row["status"] == "failed":
         row["status"] = "failed"
         row["error"] = row.get("error") or "the method returned no motion"
-        return row
+        row["failed_stage"] = "solve"
+        return
+    progress.stage("write", **row)
     out = Path(job.out_dir)
     rel = Path("motions") / f"{job.stem}.npz"
     pipeline.write_motion(out / rel, rt)
     row["motion_path"] = rel.as_posix()
+    progress.stage("replay", **row)
     row.update(_replay(job, rt.robot, motion, rt.human))
-    return row
 
 
-def _external(job: Job) -> dict[str, Any]:
+def _external(job: Job, row: dict[str, Any]) -> None:
     """A motion file from another tool: plan check, fidelity against the clip, replay."""
     import time
 
@@ -99,23 +133,31 @@ def _external(job: Job) -> dict[str, Any]:
     from bench.robots import load_robot
 
     t0 = time.perf_counter()
+    progress.stage("clip")
     imported = load_motion_file(Path(job.motion_file), job.motion_format, job.robot, job.fps)
     robot = load_robot(job.robot)
     motion = imported.motion
-    human = _human(job.clip_path, job.asf)
+    human = _cache.load_clip(job.clip_path, job.asf)
+    progress.stage("reference")
     problem = build_problem(human, robot)
+    progress.stage("plan_check")
     plan = check_plan(robot.upper_model, robot.limits, motion)
     clip_s = problem.duration_s
-    row: dict[str, Any] = {
-        "status": "ok",
-        "error": "",
-        "solve_time_s": math.nan,
-        "iterations": math.nan,
-        "clip_duration_s": clip_s,
-        "motion_duration_s": motion.duration_s,
-        "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
-    }
+    row.update(
+        {
+            "status": "ok",
+            "error": "",
+            "solve_time_s": math.nan,
+            "iterations": math.nan,
+            "clip_duration_s": clip_s,
+            "motion_duration_s": motion.duration_s,
+            "time_stretch": motion.duration_s / clip_s if clip_s > 0 else math.nan,
+        }
+    )
     row.update(_prefixed("plan", plan))
+    from bench.verdict import within_limits
+
+    row["plan_within_limits"] = within_limits(plan)
     # Fidelity needs q(t_n) for the clip's frames: only when the file keeps the clip's timing
     # (duration within 5%), comparing at the clip's frame times from the file's start.
     if clip_s > 0 and abs(motion.duration_s - clip_s) <= 0.05 * clip_s:
@@ -123,6 +165,9 @@ def _external(job: Job) -> dict[str, Any]:
 
         aligned = replace(motion, frame_times=motion.t_start + np.asarray(problem.times) * motion.duration_s / clip_s)
         row.update(_prefixed("fidelity", fidelity(problem, aligned)))
+        from bench.imitation import plan_imitation
+
+        row.update(_prefixed("fidelity", plan_imitation(problem, aligned)))
     else:
         row.update({"fidelity_joint_rmse_rad": math.nan, "fidelity_keypoint_rmse_m": math.nan})
     row["import_format"] = imported.format
@@ -130,10 +175,11 @@ def _external(job: Job) -> dict[str, Any]:
     row["import_ignored_joints"] = ",".join(imported.ignored_joints)
     row["import_held_joints"] = ",".join(getattr(imported, "held_joints", ()))
     row["import_wall_time_s"] = time.perf_counter() - t0
+    progress.stage("write", **row)
     out = Path(job.out_dir)
     row["motion_path"] = _save_motion(out, job, motion, robot.upper_model, None)
+    progress.stage("replay", **row)
     row.update(_replay(job, robot, motion, human))
-    return row
 
 
 def flatten_record(record: dict[str, Any]) -> dict[str, Any]:
@@ -166,14 +212,12 @@ def _cell(value: Any) -> Any:
         return value
     if hasattr(value, "__fspath__"):
         return str(value)
-    from bench.commands import to_jsonable
-
     return json.dumps(to_jsonable(value))
 
 
 def _save_motion(out: Path, job: Job, motion, model, reference_q) -> str:
     from bench.motion import save_motion
-    from bench.plancheck import torques
+    from bench.rnea import torques
 
     s = motion.sample(np.asarray(motion.frame_times, dtype=float))
     tau = torques(model, s.q, s.qd, s.qdd)
@@ -199,7 +243,7 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
         tmp.parent.mkdir(parents=True, exist_ok=True)
     result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
     for key, value in dict(result.metrics).items():
-        if isinstance(value, str) or key == "robot":  # descriptions, not metrics
+        if (isinstance(value, str) and key != "fall_reason") or key == "robot":  # descriptions, not metrics
             continue
         row[f"sim_{key}"] = _cell(value)
     written = Path(result.rrd_path) if getattr(result, "rrd_path", None) else tmp
