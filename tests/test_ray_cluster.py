@@ -10,6 +10,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,13 +58,19 @@ def two_nodes(tmp_path_factory):
     except Exception:
         head.terminate()
         raise
-    yield f"{HEAD}:{port}"
+    address = f"{HEAD}:{port}"
+    yield address
     for proc in (node, head):  # SIGTERM: each `ray start --block` drains and stops what it started
         proc.terminate()
         try:
             proc.wait(60)
         except subprocess.TimeoutExpired:
             proc.kill()
+    # `ray start --head` leaves its address in Ray's temp folder, where a later plain ray.init()
+    # takes it for a running cluster: remove it once that cluster is gone
+    current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+    if current.is_file() and current.read_text().strip() == address:
+        current.unlink()
 
 
 def _jobs(tmp_path: Path, n: int) -> list[Job]:
