@@ -42,6 +42,7 @@ class Problem:
     sigma: float  # weight of the keypoint term against the joint term
     q_start: np.ndarray  # [J] rest posture at the start
     q_end: np.ndarray  # [J] rest posture at the end
+    branch_switches: int = 0  # jumps of q_c to another IK branch (bench.reference.joints)
 
     @property
     def n_frames(self) -> int:

@@ -33,6 +33,7 @@ from bench.problem import KEYPOINTS, Problem
 from bench.reference.anatomy import anatomical_frames
 from bench.reference.joints import JointSolution, chain_tasks, effective_parent, solve_joints
 from bench.reference.spec import RetargetSpec, parse_retarget
+from bench.reference.temporal import refine_joints
 
 if TYPE_CHECKING:
     from bench.robots import Robot
@@ -42,6 +43,9 @@ DEFAULT_SIGMA = 10.0  # rad^2 per m^2: 1 cm of keypoint error weighs as 0.032 ra
 
 __all__ = [
     "DEFAULT_SIGMA",
+    "ReferenceWarning",
+    "tpose_outside_limits",
+    "warn_unreachable_tpose",
     "build_problem",
     "retarget_spec",
     "tpose_q",
@@ -53,6 +57,41 @@ __all__ = [
 
 def retarget_spec(robot: Robot) -> RetargetSpec:
     return parse_retarget(robot.spec.retarget, robot.name, tuple(robot.upper_joint_names), dict(robot.keypoint_frames))
+
+
+class ReferenceWarning(UserWarning):
+    """A robot the reference can retarget to, but not as its TOML says (e.g. an unreachable T-pose)."""
+
+
+def tpose_outside_limits(robot: Robot, spec: RetargetSpec | None = None) -> list[str]:
+    """The upper-body joints whose `[retarget].tpose` angle is outside the robot's limits."""
+    spec = spec or retarget_spec(robot)
+    q, lim = tpose_q(robot, spec), robot.limits
+    inside = (lim.q_min <= q) & (q <= lim.q_max)
+    return [name for name, ok in zip(robot.upper_joint_names, inside, strict=True) if not ok]
+
+
+def warn_unreachable_tpose(robot: Robot) -> None:
+    """Warn (ReferenceWarning) naming the joints whose T-pose angle the robot cannot reach: its
+    reference then starts from the rest posture (bench.reference.joints.solve_joints)."""
+    import warnings
+
+    if not robot.spec.retarget:
+        return
+    spec = retarget_spec(robot)
+    lim = robot.limits
+    names = list(robot.upper_joint_names)
+    bad = [
+        f"{j} {spec.tpose.get(j, 0.0):.3f} not in [{lim.q_min[names.index(j)]:.3f}, {lim.q_max[names.index(j)]:.3f}]"
+        for j in tpose_outside_limits(robot, spec)
+    ]
+    if bad:
+        warnings.warn(
+            f"robots/{robot.name}.toml: the [retarget] T-pose is outside the joint limits ({'; '.join(bad)}); "
+            "the reference starts from the rest posture",
+            ReferenceWarning,
+            stacklevel=2,
+        )
 
 
 def tpose_q(robot: Robot, spec: RetargetSpec) -> np.ndarray:
@@ -81,7 +120,10 @@ def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None
         in_chain[task.idx] = True
     q_init[~in_chain] = rest[~in_chain]  # joints no human bone drives stay at rest
     lim = robot.limits
-    return solve_joints(robot.upper_model, tasks, rel, q_t, q_init=q_init, q_min=lim.q_min, q_max=lim.q_max)
+    model = robot.upper_model
+    solution = solve_joints(model, tasks, rel, q_t, q_init=q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=rest)
+    dt = float(human.duration_s / (human.frames - 1)) if human.frames > 1 else 1.0
+    return refine_joints(model, tasks, rel, solution, q_t, dt, lim)
 
 
 def reference_keypoints(
@@ -126,7 +168,8 @@ def build_problem(
 ) -> Problem:
     """The Problem for one clip on one robot (see the module docstring)."""
     spec = retarget_spec(robot)
-    q_raw = reference_joints(human, robot, spec).q
+    joints = reference_joints(human, robot, spec)
+    q_raw = joints.q
     P_raw = reference_keypoints(human, robot, q_raw, spec)
     fps = float((human.frames - 1) / human.duration_s) if human.frames > 1 else 1.0
     q_ref = lowpass(q_raw, fps, smooth_hz)
@@ -149,4 +192,5 @@ def build_problem(
         sigma=float(sigma),
         q_start=q_start,
         q_end=q_end,
+        branch_switches=joints.branch_switches,
     )

@@ -93,6 +93,7 @@ def solve_joints(
     limit_weight: float = 0.1,
     switch_excess: float | None = 0.3,
     cooldown: int = 8,
+    q_rest: np.ndarray | None = None,
 ) -> JointSolution:
     """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init.
 
@@ -113,6 +114,9 @@ def solve_joints(
       q_c: the robot cannot get there otherwise. An angle's 2 pi twin is never taken: a joint
       cannot wrap, so a human twist past the range is held near the limit, continuously, instead
       of making the robot spin the other way round.
+    - the first frame is also solved from `q_rest` (the robot's rest posture) and the start with
+      the least squared orientation error + squared excess is kept: on a robot whose T-pose is
+      outside its limits the T-pose start lands on a branch the robot cannot reach.
     """
     data = model.createData()
     T = len(next(iter(rel.values())))
@@ -133,6 +137,11 @@ def solve_joints(
                 model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0, soft
             )
             total += its
+            if t == 0 and q_rest is not None:
+                q, r2, its = _first_from_rest(
+                    model, data, chain, rel, q, r2, q_rest, q_tpose, limit, soft, damping, prior, tol
+                )
+                total += its
             if limited and switch_excess is not None and t >= next_try[c]:
                 lo, hi = q_min[idx], q_max[idx]
                 excess = _excess(q[idx], lo, hi)
@@ -157,6 +166,20 @@ def solve_joints(
         out[t] = q
         residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
     return JointSolution(out, residual, total, switches)
+
+
+def _first_from_rest(model, data, chain, rel, q, r2, q_rest, q_tpose, iterations, soft, damping, prior, tol):
+    """The first frame's chain solved from the rest posture too; the better of the two (q, r2, its)."""
+    start = q.copy()
+    start[chain.idx] = q_rest[chain.idx]
+    qr, r2r, its = _lm(model, data, chain, rel, 0, start, q_tpose, iterations, damping, prior, tol, 0.0, soft)
+    if soft is None:
+        return (qr, r2r, its) if r2r < r2 - 1e-9 else (q, r2, its)
+    _, lo, hi = soft
+    ex, exr = _excess(q[chain.idx], lo, hi), _excess(qr[chain.idx], lo, hi)
+    if r2r + float(exr @ exr) < r2 + float(ex @ ex) - 1e-9:
+        return qr, r2r, its
+    return q, r2, its
 
 
 def _excess(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

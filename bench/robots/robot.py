@@ -286,4 +286,8 @@ def load_robot(name: str | Path) -> Robot:
 
 @functools.cache
 def _load(path: Path, mtime_ns: int) -> Robot:
-    return Robot(load_spec(path))
+    from bench.reference import warn_unreachable_tpose
+
+    robot = Robot(load_spec(path))
+    warn_unreachable_tpose(robot)
+    return robot
