@@ -23,7 +23,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -101,8 +101,18 @@ def tpose_q(robot: Robot, spec: RetargetSpec) -> np.ndarray:
     return q
 
 
-def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None) -> JointSolution:
-    """q_c [T, J] for a clip on a robot (robot.upper_model order)."""
+class JointProblem(NamedTuple):
+    """What the joint solver needs for one clip on one robot (bench.reference.joints)."""
+
+    tasks: tuple  # ChainTask per chain, parents first
+    rel: dict  # bone -> [T, 3, 3] anatomical rotation relative to its bound parent
+    q_tpose: np.ndarray  # [J]
+    q_init: np.ndarray  # [J] the T-pose, joints outside every chain at rest
+    q_rest: np.ndarray  # [J]
+    dt: float  # s between frames
+
+
+def joint_problem(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None) -> JointProblem:
     spec = spec or retarget_spec(robot)
     q_t = tpose_q(robot, spec)
     bound = spec.bone_frames
@@ -119,11 +129,22 @@ def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None
     for task in tasks:
         in_chain[task.idx] = True
     q_init[~in_chain] = rest[~in_chain]  # joints no human bone drives stay at rest
+    dt = float(human.duration_s / (human.frames - 1)) if human.frames > 1 else 1.0
+    return JointProblem(tasks, rel, q_t, q_init, rest, dt)
+
+
+def reference_joints(
+    human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None, refine: bool = True
+) -> JointSolution:
+    """q_c [T, J] for a clip on a robot (robot.upper_model order): the per-frame solve, then
+    (`refine`) the whole-clip refinement against the velocity limits (bench.reference.temporal)."""
+    jp = joint_problem(human, robot, spec)
     lim = robot.limits
     model = robot.upper_model
-    solution = solve_joints(model, tasks, rel, q_t, q_init=q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=rest)
-    dt = float(human.duration_s / (human.frames - 1)) if human.frames > 1 else 1.0
-    return refine_joints(model, tasks, rel, solution, q_t, dt, lim)
+    solution = solve_joints(
+        model, jp.tasks, jp.rel, jp.q_tpose, q_init=jp.q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=jp.q_rest
+    )
+    return refine_joints(model, jp.tasks, jp.rel, solution, jp.q_tpose, jp.dt, lim) if refine else solution
 
 
 def reference_keypoints(

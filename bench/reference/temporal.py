@@ -5,48 +5,48 @@ singular posture that asks for fast joint motion: with a hanging arm on a ZXZ-li
 (Talos' arm_1 and arm_3 aligned) a small swing of the human arm past the pole turns the first
 joint by up to pi in a few frames, far beyond a slow robot's velocity limit. Where the arm is
 near the pole the turn buys almost no orientation, so a reference that takes its time there
-loses little. For each chain whose per-frame solution leaves `velocity_ratio` of the velocity
-limits, this solves, over all frames at once,
+loses little. For each chain whose per-frame solution moves a joint faster than `ratio` times
+its velocity limit, this solves, over the frames around those (`window_s`) at once,
 
-    min_Q  sum_t |r_t(q_t)|^2 + prior |q_t - q_T|^2 + w_lim |limit excess(q_t)|^2
-         + sum_t smooth |q_t+1 - q_t|^2 + w_vel sum_j max(0, |q_t+1,j - q_t,j| / (dt qd_max_j) - rho)^2
+    min_Q  sum_t |r_t(q_t)|^2 + prior |q_t - q_T|^2 + w_lim |limit excess(q_t)|^2 + smooth |q_t+1 - q_t|^2
+    s.t.   |q_t+1,j - q_t,j| <= ratio dt qd_max_j          for every joint j of the chain
 
-(r_t: the weighted bone-orientation errors of joints.py) by Levenberg-Marquardt from the per-frame
-solution. The velocity term is a hinge on each joint's velocity ratio: it costs nothing where the
-robot can follow (slow clips, fast robots are untouched) and, beyond rho, weighs a joint's speed
-against its own limit, so slow joints (wrists, head) give way first. Each Gauss-Newton system is
-block-tridiagonal (frames coupled only to their neighbours): a banded Cholesky solve
-(scipy.linalg.solveh_banded), O(T n^3). It is a local descent from the per-frame branches:
-deterministic, continuous, and it never takes a joint to another branch or its 2 pi twin.
+(r_t: the weighted bone-orientation errors of joints.py) by sequential quadratic programming from
+the per-frame solution: each step linearises r_t (Gauss-Newton, Levenberg-damped) and solves the
+sparse QP (block-tridiagonal Hessian, the velocity bounds linear and exact) with clarabel. The
+first step makes the trajectory feasible; later ones keep it so (the bounds are convex) and are
+accepted only if they lower the cost. The bound is each joint's own limit, so slow joints (wrists,
+head) give way first; frames the robot can follow are untouched. It is a local solve from the
+per-frame branches: deterministic, continuous, and it never takes a joint to another branch or to
+its 2 pi twin (a branch switch the per-frame solve made is spread over the time the limits need).
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import clarabel
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
+import scipy.sparse as sp
 
 from bench.reference.joints import ChainTask, JointSolution, _excess, _residual
 
 
 class VelocityTerms(NamedTuple):
-    """Weights of the refinement (defaults for every robot; `[retarget.velocity]` overrides)."""
+    """Settings of the refinement (the same for every robot)."""
 
-    ratio: float = 1.0  # rho: velocity ratio |qd| / qd_max the hinge starts at
-    weight: float = 0.01  # w_vel: one velocity ratio over rho costs as 0.1 rad of bone error
+    ratio: float = 1.0  # q_c's joints move at most this times their velocity limit (between frames)
     smooth: float = 3e-3  # rad^-2 on frame differences (as the per-frame solver's smoothness)
-    iterations: int = 30
-    tol: float = 1e-4  # stop when max |dq| < tol (rad)
-    rtol: float = 1e-3  # or when a step lowers the cost by less than this fraction
+    iterations: int = 12
+    rtol: float = 1e-3  # stop when a step lowers the cost by less than this fraction
     window_s: float = 1.0  # frames this close to a too-fast one are refined; the rest stay as they are
 
 
 class ChainCost(NamedTuple):
     cost: float
     r: list  # per frame: residual vector
-    J: list  # per frame: residual Jacobian [m, n]
+    J: list  # per frame: residual Jacobian [m, n] (None when not asked for)
 
 
 def velocity_ratio(q: np.ndarray, dt: float, qd_max: np.ndarray) -> np.ndarray:
@@ -73,20 +73,22 @@ def refine_chain(
     qd_max, lo, hi: the chain's joints' limits. Unchanged if no frame leaves `terms.ratio`."""
     terms = terms or VelocityTerms()
     idx = chain.idx
-    if len(Q) < 3:
+    too_fast = np.any(velocity_ratio(Q[:, idx], dt, qd_max) > terms.ratio, axis=1)
+    segments = _segments(too_fast, round(terms.window_s / dt))
+    if len(Q) < 3 or not segments:
         return Q, 0
     data = model.createData()
     weights = (q_tpose[idx], dt * qd_max, lo, hi, terms, prior, limit_weight)
     Q = Q.copy()
     its = 0
-    for a, b in _segments(velocity_ratio(Q[:, idx], dt, qd_max) > terms.ratio, round(terms.window_s / dt)):
+    for a, b in segments:
         Q[a:b], n = _refine_segment(model, data, chain, rel, Q[a:b], a, weights, (a > 0, b < len(Q)))
         its += n
     return Q, its
 
 
 def _segments(active: np.ndarray, pad: int) -> list[tuple[int, int]]:
-    """[a, b) frame ranges around the frame differences where the hinge acts, `pad` frames wider
+    """[a, b) frame ranges around the too fast frame differences, `pad` frames wider
     each side (and one more: the frame at each inner end is held, joining the rest of the clip)."""
     T = len(active) + 1
     mask = np.zeros(T, bool)
@@ -98,45 +100,48 @@ def _segments(active: np.ndarray, pad: int) -> list[tuple[int, int]]:
 
 
 def _refine_segment(model, data, chain, rel, Q, t0: int, weights, held: tuple[bool, bool]) -> tuple[np.ndarray, int]:
-    """Levenberg-Marquardt on the frames of Q (clip frames t0...), its first / last frame held if
-    `held` says so."""
-    terms = weights[4]
+    """SQP on the frames of Q (clip frames t0...), its first / last frame held if `held` says so."""
+    terms, cap = weights[4], weights[1] * weights[4].ratio
     idx = chain.idx
     Q = Q.copy()
-    n = len(idx)
+    T, n = len(Q), len(idx)
+    D = sp.diags([-np.ones(T - 1), np.ones(T - 1)], [0, 1], shape=(T - 1, T)).tocsc()
+    D = sp.kron(D, sp.eye(n)).tocsc()  # time-major unknowns: row (t, j) is q_t+1,j - q_t,j
+    hold = [k for frame, h in zip((0, T - 1), held, strict=True) if h for k in range(frame * n, (frame + 1) * n)]
+    A = sp.vstack([sp.csc_matrix((np.ones(len(hold)), (np.arange(len(hold)), hold)), shape=(len(hold), T * n)), D, -D])
+    cones = [clarabel.ZeroConeT(len(hold)), clarabel.NonnegativeConeT(2 * D.shape[0])]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
     current = _evaluate(model, data, chain, rel, Q, t0, weights, jacobian=True)
-    lam = 1e-2  # the hinge's active set moves at the first steps: start cautious
-    its = 0
+    feasible, lam, its = False, 1e-4, 0
     while its < terms.iterations:
         its += 1
-        H, g = _normal_equations(Q[:, idx], current, weights)
-        H[-1] += lam
-        for frame, hold in zip((0, len(Q) - 1), held, strict=True):
-            if hold:
-                H[-1, frame * n : (frame + 1) * n] += 1e9
-        dx = -scipy.linalg.solveh_banded(H, g.ravel(), check_finite=False).reshape(len(Q), n)
-        dx[[0, -1]] *= ~np.array(held)[:, None]
-        step = float(np.max(np.abs(dx)))
-        if step > 0.5:
-            dx *= 0.5 / step
+        blocks, c, g = _normal_equations(Q[:, idx], current, weights)
+        P = sp.triu(_hessian(blocks, c) + lam * sp.eye(T * n), format="csc")
+        d = np.diff(Q[:, idx], axis=0)
+        b = np.r_[np.zeros(len(hold)), (cap - d).ravel(), (cap + d).ravel()]
+        sol = clarabel.DefaultSolver(P, g.ravel(), A, b, cones, settings).solve()
+        dx = np.asarray(sol.x, float).reshape(T, n)
+        if not np.all(np.isfinite(dx)):
+            break
         trial = Q.copy()
         trial[:, idx] += dx
         new = _evaluate(model, data, chain, rel, trial, t0, weights, jacobian=False)
-        if new.cost < current.cost:
-            done = step < terms.tol or current.cost - new.cost < terms.rtol * current.cost
-            Q, lam = trial, max(lam / 3.0, 1e-9)
+        if not feasible or new.cost < current.cost:
+            done = feasible and current.cost - new.cost < terms.rtol * current.cost
+            Q, feasible, lam = trial, True, max(lam / 3.0, 1e-9)
             if done:
                 break
             current = _evaluate(model, data, chain, rel, Q, t0, weights, jacobian=True)
         else:
             lam *= 10.0
-            if lam > 1e4:
+            if lam > 1e3:
                 break
     return Q, its
 
 
 def _evaluate(model, data, chain: ChainTask, rel, Q: np.ndarray, t0: int, weights, jacobian: bool) -> ChainCost:
-    q_t, scale, lo, hi, terms, prior, limit_weight = weights
+    q_t, _, lo, hi, terms, prior, limit_weight = weights
     idx = chain.idx
     rs, Js = [], []
     cost = 0.0
@@ -152,36 +157,33 @@ def _evaluate(model, data, chain: ChainTask, rel, Q: np.ndarray, t0: int, weight
         d = Q[t, idx] - q_t
         cost += float(r @ r) + prior * float(d @ d) + limit_weight * float(ex @ ex)
     diff = np.diff(Q[:, idx], axis=0)
-    hinge = (np.abs(diff) / scale - terms.ratio).clip(min=0.0)
-    cost += terms.smooth * float(np.sum(diff**2)) + terms.weight * float(np.sum(hinge**2))
-    return ChainCost(cost, rs, Js)
+    return ChainCost(cost + terms.smooth * float(np.sum(diff**2)), rs, Js)
 
 
-def _normal_equations(q: np.ndarray, current: ChainCost, weights) -> tuple[np.ndarray, np.ndarray]:
-    """The Gauss-Newton system in upper banded form (n + 1 rows, time-major unknowns) and g [T, n]."""
-    q_t, scale, lo, hi, terms, prior, limit_weight = weights
+def _normal_equations(q: np.ndarray, current: ChainCost, weights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Gauss-Newton model of the cost (halved): per-frame blocks [T, n, n], the curvature of
+    the frame differences [T-1, n] and the gradient g [T, n]."""
+    q_t, _, lo, hi, terms, prior, limit_weight = weights
     T, n = q.shape
-    ab = np.zeros((n + 1, T * n))
+    blocks = np.empty((T, n, n))
     g = np.empty((T, n))
     for t in range(T):
         J, r = current.J[t], current.r[t]
-        A = J.T @ J
+        blocks[t] = J.T @ J
         over = np.maximum(q[t] - hi, 0.0) + np.minimum(q[t] - lo, 0.0)
-        A[np.diag_indices(n)] += prior + limit_weight * (over != 0)
+        blocks[t][np.diag_indices(n)] += prior + limit_weight * (over != 0)
         g[t] = J.T @ r + prior * (q[t] - q_t) + limit_weight * over
-        for k in range(n):  # column t n + k holds A[a, k] for a <= k at row n + a - k
-            ab[n - k :, t * n + k] = A[: k + 1, k]
-    diff = np.diff(q, axis=0)  # [T-1, n]
-    v = diff / scale
-    active = np.abs(v) > terms.ratio
-    c = terms.smooth + terms.weight * active / scale**2  # curvature of the difference terms
-    grad = terms.smooth * diff + terms.weight * np.sign(v) * (np.abs(v) - terms.ratio).clip(min=0.0) / scale
-    ab[n, : (T - 1) * n] += c.ravel()
-    ab[n, n:] += c.ravel()
-    ab[0, n:] = -c.ravel()  # q_t,j with q_t+1,j: n columns apart
-    g[:-1] -= grad
-    g[1:] += grad
-    return ab, g
+    diff = np.diff(q, axis=0)
+    g[:-1] -= terms.smooth * diff
+    g[1:] += terms.smooth * diff
+    return blocks, np.full((T - 1, n), terms.smooth), g
+
+
+def _hessian(blocks: np.ndarray, c: np.ndarray) -> sp.csc_matrix:
+    """blockdiag(blocks) + D' diag(c) D (D: frame differences, time-major unknowns), sparse."""
+    T, n, _ = blocks.shape
+    D = sp.kron(sp.diags([-np.ones(T - 1), np.ones(T - 1)], [0, 1], shape=(T - 1, T)), sp.eye(n))
+    return (sp.block_diag(list(blocks)) + D.T @ sp.diags(c.ravel()) @ D).tocsc()
 
 
 def refine_joints(
