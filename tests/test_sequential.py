@@ -253,7 +253,7 @@ def test_real_clip_on_both_robots(clips_dir):
         assert run.record["plan"]["max_torque_ratio"] <= 1.0
         assert run.record["plan"]["max_torque_ratio"] <= stages[-1]["max_torque_ratio"] + 1e-9
         if robot == "talos":  # the wave is too fast for Talos' arm: stage 1 breaks the velocity limit
-            assert stages[0]["max_velocity_ratio"] > 1.2
+            assert stages[0]["max_velocity_ratio"] > 1.1  # 1.19 since q_c keeps to the limits (issue 21)
             assert stages[1]["max_velocity_ratio"] <= 1.0
 
 

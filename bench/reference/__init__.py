@@ -4,7 +4,13 @@
   parents, as the human's bones do, after aligning the human's canonical T-pose with the robot's
   `[retarget].tpose` (bone frames: bench/reference/anatomy.py). Not clipped to the limits: a soft
   penalty only picks the IK branch the robot can reach, and where a chain has lost it (at a
-  singular posture) a branch search may make q_c jump (JointSolution.branch_switches).
+  singular posture) a branch search may make q_c jump (JointSolution.branch_switches, carried
+  as Problem.branch_switches). The first frame is solved from the T-pose and from the rest
+  posture, the better kept (a T-pose outside the limits is warned about at robot load).
+- then refined over the whole clip (bench/reference/temporal.py): where q_c would move a joint
+  faster than its velocity limit (near a singular posture, e.g. Talos' hanging arm), the frames
+  around are re-solved at once with the frame-to-frame steps bounded by the limits, giving up
+  bone orientation where it buys least. Robots that can follow the human are untouched.
 - P_c (here): head and hands in the pelvis frame, scaled per limb: keypoint = robot anchor(q_c) +
   (human tip - human anchor) * robot limb length / human limb length, the human vector taken in
   the human's pelvis frame (e.g. hand = robot shoulder + (human wrist - human shoulder) x arm
