@@ -92,6 +92,7 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
         solve_time_s=run.result.solve_time_s,
         solver_log=run.result.log,
         sigma=run.problem.sigma,
+        reference={"branch_switches": int(run.problem.branch_switches)},
         plan=dict(run.record["plan"]),
         fidelity=dict(run.record["fidelity"]),
         versions=_versions(),

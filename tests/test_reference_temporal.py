@@ -107,7 +107,7 @@ def test_refinement_keeps_slow_joints_near_their_velocity_limits(slow):
     assert before.max() > 1.6  # the per-frame solve follows the human: ~1.9 rad/s against 1 rad/s
     ref = refine_joints(robot.upper_model, jp.tasks, jp.rel, sol, jp.q_tpose, jp.dt, robot.limits)
     after = velocity_ratio(ref.q, jp.dt, robot.limits.qd_max)
-    assert after.max() < 1.0 + 1e-6  # q_c keeps to the limits (ratio 1)
+    assert after.max() < VelocityTerms().ratio + 1e-6  # q_c keeps to the limits (0.95 of them)
     assert np.mean(ref.residual_rad) > np.mean(sol.residual_rad)  # the orientation given up...
     # ... is less than a rate limiter gives up (the per-frame solution followed at the limits)
     cap = jp.dt * robot.limits.qd_max
@@ -116,9 +116,12 @@ def test_refinement_keeps_slow_joints_near_their_velocity_limits(slow):
         limited[t] = limited[t - 1] + np.clip(sol.q[t] - limited[t - 1], -cap, cap)
     naive = orientation_residual(robot.upper_model, jp.tasks, jp.rel, limited)
     assert np.sqrt(np.mean(ref.residual_rad**2)) < 0.8 * np.sqrt(np.mean(naive**2))
-    assert np.max(np.abs(ref.q - q_true)) < 0.3  # the same branch, near the truth: no jump
+    assert np.max(np.abs(ref.q - q_true)) < 0.4  # the same branch (another is ~pi away), lagging the truth
     assert ref.branch_switches == sol.branch_switches
-    assert np.array_equal(reference_joints(human, robot).q, ref.q)  # what build_problem uses
+    # what build_problem uses: the same bound, with the per-frame solution's own rotations as targets
+    used = reference_joints(human, robot)
+    assert velocity_ratio(used.q, jp.dt, robot.limits.qd_max).max() < VelocityTerms().ratio + 1e-6
+    assert np.sqrt(np.mean(used.residual_rad**2)) < 0.8 * np.sqrt(np.mean(naive**2))
 
 
 def test_refinement_leaves_a_robot_that_can_follow_alone(toy, slow):  # noqa: F811

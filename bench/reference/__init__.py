@@ -39,7 +39,7 @@ from bench.problem import KEYPOINTS, Problem
 from bench.reference.anatomy import anatomical_frames
 from bench.reference.joints import JointSolution, chain_tasks, effective_parent, solve_joints
 from bench.reference.spec import RetargetSpec, parse_retarget
-from bench.reference.temporal import refine_joints
+from bench.reference.temporal import orientation_residual, own_rotations, refine_joints
 
 if TYPE_CHECKING:
     from bench.robots import Robot
@@ -140,17 +140,30 @@ def joint_problem(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = 
 
 
 def reference_joints(
-    human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None, refine: bool = True
+    human: HumanMotion,
+    robot: Robot,
+    spec: RetargetSpec | None = None,
+    smooth_hz: float | None = None,
+    refine: bool = True,
 ) -> JointSolution:
-    """q_c [T, J] for a clip on a robot (robot.upper_model order): the per-frame solve, then
-    (`refine`) the whole-clip refinement against the velocity limits (bench.reference.temporal)."""
+    """q_c [T, J] for a clip on a robot (robot.upper_model order): the per-frame solve, low-passed
+    (`smooth_hz`, None: not), then (`refine`) brought within the velocity limits with the least
+    change of its own link orientations (bench.reference.temporal). residual_rad: against the human."""
     jp = joint_problem(human, robot, spec)
     lim = robot.limits
     model = robot.upper_model
     solution = solve_joints(
         model, jp.tasks, jp.rel, jp.q_tpose, q_init=jp.q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=jp.q_rest
     )
-    return refine_joints(model, jp.tasks, jp.rel, solution, jp.q_tpose, jp.dt, lim) if refine else solution
+    q = lowpass(solution.q, 1.0 / jp.dt, smooth_hz)
+    if refine:
+        # targets: the smoothed solution's own rotations, not the raw human's (whose marker jitter
+        # the low-pass removed); where it is within the limits it is kept exactly
+        smoothed = solution._replace(q=q)
+        q = refine_joints(model, jp.tasks, own_rotations(model, jp.tasks, q), smoothed, jp.q_tpose, jp.dt, lim).q
+    if q is solution.q:
+        return solution
+    return solution._replace(q=q, residual_rad=orientation_residual(model, jp.tasks, jp.rel, q))
 
 
 def reference_keypoints(
@@ -195,12 +208,10 @@ def build_problem(
 ) -> Problem:
     """The Problem for one clip on one robot (see the module docstring)."""
     spec = retarget_spec(robot)
-    joints = reference_joints(human, robot, spec)
-    q_raw = joints.q
-    P_raw = reference_keypoints(human, robot, q_raw, spec)
+    joints = reference_joints(human, robot, spec, smooth_hz=smooth_hz)
+    q_ref = joints.q
     fps = float((human.frames - 1) / human.duration_s) if human.frames > 1 else 1.0
-    q_ref = lowpass(q_raw, fps, smooth_hz)
-    P_ref = lowpass(P_raw, fps, smooth_hz)
+    P_ref = lowpass(reference_keypoints(human, robot, q_ref, spec), fps, smooth_hz)
     limits = robot.limits
     frames = tuple(robot.keypoint_frames[k] for k in KEYPOINTS)
     solver = FrameSolver(robot.upper_model, frames, limits.q_min, limits.q_max, sigma)

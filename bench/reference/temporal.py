@@ -36,7 +36,9 @@ from bench.reference.joints import ChainTask, JointSolution, _excess, _residual
 class VelocityTerms(NamedTuple):
     """Settings of the refinement (the same for every robot)."""
 
-    ratio: float = 1.0  # q_c's joints move at most this times their velocity limit (between frames)
+    # q_c's joints move at most this times their velocity limit between frames; a little under 1:
+    # Algorithm 1 (bench.retime) doubles a frame interval whose speed is over the limit by 1e-9
+    ratio: float = 0.95
     smooth: float = 3e-3  # rad^-2 on frame differences (as the per-frame solver's smoothness)
     iterations: int = 12
     rtol: float = 1e-3  # stop when a step lowers the cost by less than this fraction
@@ -224,4 +226,23 @@ def orientation_residual(model: pin.Model, tasks: tuple[ChainTask, ...], rel, Q:
             r, _ = _residual(model, data, chain, rel, t, jacobian=False)
             sq += float(r @ r)
         out[t] = np.sqrt(sq / n_bones)
+    return out
+
+
+def own_rotations(model: pin.Model, tasks: tuple[ChainTask, ...], Q: np.ndarray) -> dict[str, np.ndarray]:
+    """{bone: [T, 3, 3]} the relative rotations the robot itself makes along Q: as targets (in place
+    of the human's), the trajectory Q fits them exactly, so a refinement from Q changes its link
+    orientations, each relative to its parent's, as little as the velocity bounds allow."""
+    data = model.createData()
+    out = {b.bone: np.empty((len(Q), 3, 3)) for chain in tasks for b in chain.bones}
+    for t in range(len(Q)):
+        pin.framesForwardKinematics(model, data, Q[t])
+        for chain in tasks:
+            for b in chain.bones:
+                Lb = data.oMf[b.frame].rotation
+                if b.parent_frame < 0:
+                    out[b.bone][t] = Lb @ b.L_rest.T
+                else:
+                    Lp = data.oMf[b.parent_frame].rotation
+                    out[b.bone][t] = b.Lp_rest_T.T @ Lp.T @ Lb @ b.L_rest.T
     return out
