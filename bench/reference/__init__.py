@@ -7,10 +7,11 @@
   singular posture) a branch search may make q_c jump (JointSolution.branch_switches, carried
   as Problem.branch_switches). The first frame is solved from the T-pose and from the rest
   posture, the better kept (a T-pose outside the limits is warned about at robot load).
-- then refined over the whole clip (bench/reference/temporal.py): where q_c would move a joint
-  faster than its velocity limit (near a singular posture, e.g. Talos' hanging arm), the frames
-  around are re-solved at once with the frame-to-frame steps bounded by the limits, giving up
-  bone orientation where it buys least. Robots that can follow the human are untouched.
+- then, after the low-pass below, refined over the whole clip (bench/reference/temporal.py):
+  where q_c would move a joint faster than 0.95 x its velocity limit (near a singular posture,
+  e.g. Talos' hanging arm), the frames around are re-solved at once with the frame-to-frame steps
+  bounded, changing the smoothed links' orientations where that buys the most speed. Robots that
+  can follow the human are untouched (G1 on 11 of the 12 public clips).
 - P_c (here): head and hands in the pelvis frame, scaled per limb: keypoint = robot anchor(q_c) +
   (human tip - human anchor) * robot limb length / human limb length, the human vector taken in
   the human's pelvis frame (e.g. hand = robot shoulder + (human wrist - human shoulder) x arm
@@ -34,6 +35,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from bench.clips.human import HumanMotion
+from bench.errors import BadInput
 from bench.ik import FrameSolver, Keypoints
 from bench.problem import KEYPOINTS, Problem
 from bench.reference.anatomy import anatomical_frames
@@ -84,7 +86,10 @@ def warn_unreachable_tpose(robot: Robot) -> None:
 
     if not robot.spec.retarget:
         return
-    spec = retarget_spec(robot)
+    try:
+        spec = retarget_spec(robot)
+    except BadInput:
+        return  # a malformed [retarget] is reported where the reference is built, as before
     lim = robot.limits
     names = list(robot.upper_joint_names)
     bad = [
