@@ -11,7 +11,9 @@ its velocity limit, this solves, over the frames around those (`window_s`) at on
     min_Q  sum_t |r_t(q_t)|^2 + prior |q_t - q_T|^2 + w_lim |limit excess(q_t)|^2 + smooth |q_t+1 - q_t|^2
     s.t.   |q_t+1,j - q_t,j| <= ratio dt qd_max_j          for every joint j of the chain
 
-(r_t: the weighted bone-orientation errors of joints.py) by sequential quadratic programming from
+(r_t: the weighted bone-orientation errors of joints.py, against the targets given: the
+reference passes the low-passed per-frame solution's own link rotations, `own_rotations`, so the
+refinement changes that solution as little as the bounds allow) by sequential quadratic programming from
 the per-frame solution: each step linearises r_t (Gauss-Newton, Levenberg-damped) and solves the
 sparse QP (block-tridiagonal Hessian, the velocity bounds linear and exact) with clarabel. The
 first step makes the trajectory feasible; later ones keep it so (the bounds are convex) and are
