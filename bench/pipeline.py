@@ -125,6 +125,7 @@ def write_motion(path: str | Path, run: Retargeted) -> Path:
         solver_log=run.result.log,
         sigma=run.problem.sigma,
         clip_path=str(Path(run.human.path).resolve()),  # lets a standalone `replay` draw the human
+        reference={"branch_switches": int(run.problem.branch_switches)},
         plan=dict(run.record["plan"]),
         fidelity=dict(run.record["fidelity"]),
         versions=_versions(),

@@ -4,7 +4,14 @@
   parents, as the human's bones do, after aligning the human's canonical T-pose with the robot's
   `[retarget].tpose` (bone frames: bench/reference/anatomy.py). Not clipped to the limits: a soft
   penalty only picks the IK branch the robot can reach, and where a chain has lost it (at a
-  singular posture) a branch search may make q_c jump (JointSolution.branch_switches).
+  singular posture) a branch search may make q_c jump (JointSolution.branch_switches, carried
+  as Problem.branch_switches). The first frame is solved from the T-pose and from the rest
+  posture, the better kept (a T-pose outside the limits is warned about at robot load).
+- then, after the low-pass below, refined over the whole clip (bench/reference/temporal.py):
+  where q_c would move a joint faster than 0.95 x its velocity limit (near a singular posture,
+  e.g. Talos' hanging arm), the frames around are re-solved at once with the frame-to-frame steps
+  bounded, changing the smoothed links' orientations where that buys the most speed. Robots that
+  can follow the human are untouched (G1 on 11 of the 12 public clips).
 - P_c (here): head and hands in the pelvis frame, scaled per limb: keypoint = robot anchor(q_c) +
   (human tip - human anchor) * robot limb length / human limb length, the human vector taken in
   the human's pelvis frame (e.g. hand = robot shoulder + (human wrist - human shoulder) x arm
@@ -23,16 +30,18 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from bench.clips.human import HumanMotion
+from bench.errors import BadInput
 from bench.ik import FrameSolver, Keypoints
 from bench.problem import KEYPOINTS, Problem
 from bench.reference.anatomy import anatomical_frames
 from bench.reference.joints import JointSolution, chain_tasks, effective_parent, solve_joints
 from bench.reference.spec import RetargetSpec, parse_retarget
+from bench.reference.temporal import orientation_residual, own_rotations, refine_joints
 
 if TYPE_CHECKING:
     from bench.robots import Robot
@@ -42,6 +51,9 @@ DEFAULT_SIGMA = 10.0  # rad^2 per m^2: 1 cm of keypoint error weighs as 0.032 ra
 
 __all__ = [
     "DEFAULT_SIGMA",
+    "ReferenceWarning",
+    "tpose_outside_limits",
+    "warn_unreachable_tpose",
     "build_problem",
     "retarget_spec",
     "tpose_q",
@@ -55,6 +67,44 @@ def retarget_spec(robot: Robot) -> RetargetSpec:
     return parse_retarget(robot.spec.retarget, robot.name, tuple(robot.upper_joint_names), dict(robot.keypoint_frames))
 
 
+class ReferenceWarning(UserWarning):
+    """A robot the reference can retarget to, but not as its TOML says (e.g. an unreachable T-pose)."""
+
+
+def tpose_outside_limits(robot: Robot, spec: RetargetSpec | None = None) -> list[str]:
+    """The upper-body joints whose `[retarget].tpose` angle is outside the robot's limits."""
+    spec = spec or retarget_spec(robot)
+    q, lim = tpose_q(robot, spec), robot.limits
+    inside = (lim.q_min <= q) & (q <= lim.q_max)
+    return [name for name, ok in zip(robot.upper_joint_names, inside, strict=True) if not ok]
+
+
+def warn_unreachable_tpose(robot: Robot) -> None:
+    """Warn (ReferenceWarning) naming the joints whose T-pose angle the robot cannot reach: its
+    reference then starts from the rest posture (bench.reference.joints.solve_joints)."""
+    import warnings
+
+    if not robot.spec.retarget:
+        return
+    try:
+        spec = retarget_spec(robot)
+    except BadInput:
+        return  # a malformed [retarget] is reported where the reference is built, as before
+    lim = robot.limits
+    names = list(robot.upper_joint_names)
+    bad = [
+        f"{j} {spec.tpose.get(j, 0.0):.3f} not in [{lim.q_min[names.index(j)]:.3f}, {lim.q_max[names.index(j)]:.3f}]"
+        for j in tpose_outside_limits(robot, spec)
+    ]
+    if bad:
+        warnings.warn(
+            f"robots/{robot.name}.toml: the [retarget] T-pose is outside the joint limits ({'; '.join(bad)}); "
+            "the reference starts from the rest posture",
+            ReferenceWarning,
+            stacklevel=2,
+        )
+
+
 def tpose_q(robot: Robot, spec: RetargetSpec) -> np.ndarray:
     q = np.zeros(len(robot.upper_joint_names))
     for joint, value in spec.tpose.items():
@@ -62,8 +112,18 @@ def tpose_q(robot: Robot, spec: RetargetSpec) -> np.ndarray:
     return q
 
 
-def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None) -> JointSolution:
-    """q_c [T, J] for a clip on a robot (robot.upper_model order)."""
+class JointProblem(NamedTuple):
+    """What the joint solver needs for one clip on one robot (bench.reference.joints)."""
+
+    tasks: tuple  # ChainTask per chain, parents first
+    rel: dict  # bone -> [T, 3, 3] anatomical rotation relative to its bound parent
+    q_tpose: np.ndarray  # [J]
+    q_init: np.ndarray  # [J] the T-pose, joints outside every chain at rest
+    q_rest: np.ndarray  # [J]
+    dt: float  # s between frames
+
+
+def joint_problem(human: HumanMotion, robot: Robot, spec: RetargetSpec | None = None) -> JointProblem:
     spec = spec or retarget_spec(robot)
     q_t = tpose_q(robot, spec)
     bound = spec.bone_frames
@@ -80,8 +140,35 @@ def reference_joints(human: HumanMotion, robot: Robot, spec: RetargetSpec | None
     for task in tasks:
         in_chain[task.idx] = True
     q_init[~in_chain] = rest[~in_chain]  # joints no human bone drives stay at rest
+    dt = float(human.duration_s / (human.frames - 1)) if human.frames > 1 else 1.0
+    return JointProblem(tasks, rel, q_t, q_init, rest, dt)
+
+
+def reference_joints(
+    human: HumanMotion,
+    robot: Robot,
+    spec: RetargetSpec | None = None,
+    smooth_hz: float | None = None,
+    refine: bool = True,
+) -> JointSolution:
+    """q_c [T, J] for a clip on a robot (robot.upper_model order): the per-frame solve, low-passed
+    (`smooth_hz`, None: not), then (`refine`) brought within the velocity limits with the least
+    change of its own link orientations (bench.reference.temporal). residual_rad: against the human."""
+    jp = joint_problem(human, robot, spec)
     lim = robot.limits
-    return solve_joints(robot.upper_model, tasks, rel, q_t, q_init=q_init, q_min=lim.q_min, q_max=lim.q_max)
+    model = robot.upper_model
+    solution = solve_joints(
+        model, jp.tasks, jp.rel, jp.q_tpose, q_init=jp.q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=jp.q_rest
+    )
+    q = lowpass(solution.q, 1.0 / jp.dt, smooth_hz)
+    if refine:
+        # targets: the smoothed solution's own rotations, not the raw human's (whose marker jitter
+        # the low-pass removed); where it is within the limits it is kept exactly
+        smoothed = solution._replace(q=q)
+        q = refine_joints(model, jp.tasks, own_rotations(model, jp.tasks, q), smoothed, jp.q_tpose, jp.dt, lim).q
+    if q is solution.q:
+        return solution
+    return solution._replace(q=q, residual_rad=orientation_residual(model, jp.tasks, jp.rel, q))
 
 
 def reference_keypoints(
@@ -126,11 +213,10 @@ def build_problem(
 ) -> Problem:
     """The Problem for one clip on one robot (see the module docstring)."""
     spec = retarget_spec(robot)
-    q_raw = reference_joints(human, robot, spec).q
-    P_raw = reference_keypoints(human, robot, q_raw, spec)
+    joints = reference_joints(human, robot, spec, smooth_hz=smooth_hz)
+    q_ref = joints.q
     fps = float((human.frames - 1) / human.duration_s) if human.frames > 1 else 1.0
-    q_ref = lowpass(q_raw, fps, smooth_hz)
-    P_ref = lowpass(P_raw, fps, smooth_hz)
+    P_ref = lowpass(reference_keypoints(human, robot, q_ref, spec), fps, smooth_hz)
     limits = robot.limits
     frames = tuple(robot.keypoint_frames[k] for k in KEYPOINTS)
     solver = FrameSolver(robot.upper_model, frames, limits.q_min, limits.q_max, sigma)
@@ -149,4 +235,5 @@ def build_problem(
         sigma=float(sigma),
         q_start=q_start,
         q_end=q_end,
+        branch_switches=joints.branch_switches,
     )
