@@ -52,6 +52,7 @@ class By(StrEnum):
     method = "method"
     robot = "robot"
     clip = "clip"
+    controller = "controller"
 
 
 class TableFormat(StrEnum):
@@ -141,14 +142,17 @@ def replay(
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate of a CSV/GMR file.")] = None,
     rrd: Annotated[Path | None, typer.Option("--rrd", help="Write a rerun recording here.")] = None,
     balance: Annotated[
-        Balance, typer.Option("--balance", help="Legs: held standing, or moving the pelvis (seed's ZMP control).")
+        Balance, typer.Option("--balance", help="Old spelling: --balance cart-table is --controller cart-table.")
     ] = Balance.none,
+    controller: Annotated[
+        str | None, typer.Option("--controller", help="Replay controller: held (default), cart-table or wbc.")
+    ] = None,
     json: JsonOpt = False,
 ) -> None:
-    """Replay a motion in MuJoCo under PD control within the torque limits, and score it."""
+    """Replay a motion in MuJoCo under a controller within the torque limits, and score it."""
     from bench.commands.replay import replay as run
 
-    run(file, robot, format.value, fps, rrd, json, balance.value)
+    run(file, robot, format.value, fps, rrd, json, balance.value, controller)
 
 
 @app.command()

@@ -41,8 +41,8 @@ STATUSES = ("ok", "not_converged", "infeasible", "failed")
 def compare_table(df: pd.DataFrame, by: str = "method") -> list[dict[str, Any]]:
     """One dict per group: `by` value, `runs`, the status counts, `<metric>_median` and
     `<metric>_worst` (or `fall_rate`)."""
-    if by not in ("method", "robot", "clip"):
-        raise ValueError(f"by must be method, robot or clip, not {by!r}")
+    if by not in ("method", "robot", "clip", "controller"):
+        raise ValueError(f"by must be method, robot, clip or controller, not {by!r}")
     groups = []
     for name in group_order(df, by):
         part = df[df[by].astype(str) == name]

@@ -20,6 +20,7 @@ from bench.commands import emit
 from bench.errors import BadInput
 
 CONTRACT_KEYS = (
+    "controller",
     "fell",
     "min_zmp_margin_m",
     "zmp_outside_fraction",
@@ -41,8 +42,9 @@ def replay(
     rrd: Path | None,
     as_json: bool,
     balance: str = "none",
+    controller: str | None = None,
 ) -> None:
-    emit(replay_file(file, robot, format, fps, rrd, balance), as_json, _text)
+    emit(replay_file(file, robot, format, fps, rrd, balance, controller), as_json, _text)
 
 
 def _import(file: Path, robot: str | None, format: str, fps: float | None) -> tuple[Any, dict[str, Any]]:
@@ -78,10 +80,13 @@ def replay_file(
     fps: float | None = None,
     rrd: Path | None = None,
     balance: str = "none",
+    controller: str | None = None,
 ) -> dict[str, Any]:
     from bench.replay import replay as run
+    from bench.replay import resolve_controller
     from bench.robots import load_robot
 
+    resolve_controller(controller, balance, True)  # a bad name is bad input before any work
     file = Path(file)
     motion, described = _import(file, robot, format, fps)
     name = robot or described.get("robot") or motion.robot
@@ -98,7 +103,8 @@ def replay_file(
                 human = load_clip(clip)
             except BadInput:
                 human = None
-    result = run(rob, motion, human=human, rrd_path=None if rrd is None else str(rrd), balance=balance)
+    rrd_path = None if rrd is None else str(rrd)
+    result = run(rob, motion, human=human, rrd_path=rrd_path, balance=balance, controller=controller)
     m = result.metrics
     out = {k: m[k] for k in CONTRACT_KEYS}
     out.update({k: v for k, v in m.items() if k not in out})
