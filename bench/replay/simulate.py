@@ -2,7 +2,7 @@
 
 Open loop (`simulate`, `run_controls`): every control is known in advance and `mujoco.rollout`
 runs them in C. Closed loop (`run_policy`): a controller's policy reads the simulated state
-every `period_steps` steps and MuJoCo is stepped from Python. Both record the same `Trace`.
+at every step and MuJoCo is stepped from Python. Both record the same `Trace`.
 MuJoCo computes sensors inside `mj_step` before it integrates, so the sensor row of step k
 belongs to the state *before* step k; the recorded states are shifted by one so that row k of
 every array is one instant.
@@ -69,8 +69,8 @@ def run_controls(rm: ReplayModel, s0: np.ndarray, ctrl: np.ndarray, q_ref: np.nd
 
 
 def run_policy(rm: ReplayModel, s0: np.ndarray, policy: Policy, q_ref: np.ndarray) -> Trace:
-    """Closed loop: `policy(k, qpos, qvel)` every `policy.period_steps` steps (its controls held
-    in between), len(q_ref) steps from the full-physics state s0."""
+    """Closed loop: the controls of `policy(k, qpos, qvel)` at every step k (the policy decides
+    how often it recomputes them), len(q_ref) steps from the full-physics state s0."""
     m, d = rm.model, rm.data
     T = len(q_ref)
     mujoco.mj_setState(m, d, s0, STATE)
@@ -78,15 +78,10 @@ def run_policy(rm: ReplayModel, s0: np.ndarray, policy: Policy, q_ref: np.ndarra
     states = np.empty((T, rm.state_size))
     sd = np.empty((T, m.nsensordata))
     ctrl = np.empty((T, m.nu))
-    period = max(1, int(policy.period_steps))
-    u = np.zeros(m.nu)
     t0 = time.perf_counter()
     for k in range(T):
         mujoco.mj_getState(m, d, states[k], STATE)
-        if k % period == 0:
-            u = policy(k, d.qpos.copy(), d.qvel.copy())
-        d.ctrl[:] = u
-        ctrl[k] = u
+        d.ctrl[:] = ctrl[k] = policy(k, d.qpos.copy(), d.qvel.copy())
         mujoco.mj_step(m, d)
         sd[k] = d.sensordata
     wall = time.perf_counter() - t0

@@ -4,10 +4,10 @@ A controller sees the robot, the replay model, the timeline of the plan (the upp
 reference at every step) and, if it runs closed loop, the simulated state as time goes; it
 returns the actuator commands. `prepare(setup)` may precompute whatever it can and returns a
 `Command`: either every control in advance (`ctrl` [T, nu], open loop, run in C by
-mujoco.rollout) or a `policy` called every `policy.period_steps` steps with the step index and
-the simulated state (closed loop). It must not see anything a real controller could not: the
-state of the past and present, the plan (its future included: a robot knows its own plan), never
-a disturbance to come.
+mujoco.rollout) or a `policy` called at every simulation step with the step index and the
+simulated state (closed loop; it may recompute its commands only every `period_steps`). It must
+not see anything a real controller could not: the state of the past and present, the plan (its
+future included: a robot knows its own plan), never a disturbance to come.
 
 Register one with `register(controller)`; `get(name)` looks one up.
 """
@@ -42,7 +42,7 @@ class ControlSetup(NamedTuple):
 
 
 class Policy(Protocol):
-    period_steps: int  # the control period in simulation steps (controls held in between)
+    period_steps: int  # the control period in simulation steps (what it says it runs at)
 
     def __call__(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """The controls [nu] at step k for the MuJoCo state (qpos, qvel) at that instant."""
@@ -88,4 +88,4 @@ def get(name: str) -> Controller:
 
 
 def _load_builtin() -> None:
-    from bench.replay.controllers import carttable, held  # noqa: F401 - they register themselves
+    from bench.replay.controllers import carttable, held, wbc  # noqa: F401 - they register themselves

@@ -1,0 +1,175 @@
+"""`wbc`: closed-loop whole-body control, a task-space inverse-dynamics QP every control step
+(bench.replay.controllers.wbc_qp) on the Pinocchio free-flyer model of the robot's URDF.
+
+Each control step (every `period_steps` 1 kHz simulation steps, the torque held in between) reads
+the simulated state (perfect state estimation: the MuJoCo qpos, qvel converted to Pinocchio's
+conventions) and solves for the joint torques that keep both feet where they stood when the
+controller started, track the centre-of-mass reference (bench.replay.controllers.wbc_reference:
+the plan's centre of mass moved so that its ZMP stays inside the soles, with PD feedback on the
+measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
+qdd with PD) and regularise the legs toward standing, within the effort limits and with
+unilateral contact forces inside the friction pyramids at the sole corners. The torque goes to the
+`<joint>_ff` motors; at every 1 kHz step the position actuators are given the measured position
+(no force) and the velocity actuators the velocity the QP's acceleration reaches by the next step
+(a joint velocity loop that adds nothing when the joint follows the QP); MuJoCo still clamps the
+sum at the effort limit. A QP that fails keeps the
+previous torque.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from bench.footforce import pyramid_edges
+from bench.planzmp import WholeBody, plan_zmp
+from bench.replay.controllers import Command, ControlSetup, register
+from bench.replay.controllers.wbc_qp import Gains, TaskSpaceId
+from bench.replay.controllers.wbc_reference import com_reference
+
+
+@dataclass(frozen=True)
+class WbcConfig:
+    control_hz: float = 250.0
+    friction_share: float = 0.8  # of the model's friction coefficient, for the pyramids
+    zmp_margin_m: float = 0.02
+    max_com_shift_m: float = 0.08
+    gains: Gains = field(default_factory=Gains)
+
+
+class Wbc:
+    name = "wbc"
+    description = (
+        "closed-loop whole-body inverse-dynamics QP (pinocchio + DAQP) with centre-of-mass feedback; "
+        "perfect state estimation (the simulated state)"
+    )
+
+    def __init__(self, config: WbcConfig | None = None):
+        self.config = config or WbcConfig()
+
+    def prepare(self, setup: ControlSetup) -> Command:
+        tl, scored = setup.timeline, setup.scored
+        pz = plan_zmp(setup.robot, scored * tl.dt, tl.q[scored], tl.qd[scored], tl.qdd[scored])
+        policy = WbcPolicy(setup, self.config)
+        metrics = {"state_estimation": "perfect: the simulated MuJoCo state", "control_rate_hz": policy.rate_hz}
+        return Command(None, policy, pz, metrics)
+
+
+class WbcPolicy:
+    """The closed loop of one replay (see the module docstring)."""
+
+    def __init__(self, setup: ControlSetup, config: WbcConfig):
+        robot, rm, tl = setup.robot, setup.rm, setup.timeline
+        self.rm, self.tl, self.cfg = rm, tl, config
+        self.period_steps = max(1, int(round(1.0 / (config.control_hz * tl.dt))))
+        self.rate_hz = 1.0 / (self.period_steps * tl.dt)
+        wb = WholeBody(robot)
+        model = wb.model
+        self.model = model
+        mj_layout = robot.mj
+        names = list(robot.joint_names)  # pinocchio's joint order after the free flyer
+        m = rm.model
+        jid = [m.joint(n).id for n in names]
+        self.mj_qadr = m.jnt_qposadr[jid]
+        self.mj_dadr = m.jnt_dofadr[jid]
+        self.root_qadr = rm.root_qadr
+        self.root_dadr = int(m.jnt_dofadr[m.body_jntadr[rm.root_id]])
+        idx_v = np.array([model.joints[model.getJointId(n)].idx_v for n in names])
+        if not np.array_equal(idx_v, 6 + np.arange(len(names))):
+            raise ValueError("the whole-body controller needs one-dof joints in robot.joint_names order")
+        tracked = [names.index(j) for j in rm.layout.tracked_joints]
+        held = [names.index(j) for j in rm.layout.held_joints]
+        self.tracked, self.held = np.array(tracked), np.array(held)
+        effort = np.empty(len(names))
+        effort[self.tracked], effort[self.held] = rm.tracked_limit, rm.held_limit
+        corners = [np.asarray(s.corners, float) for s in robot.soles]
+        edges = pyramid_edges(config.friction_share * float(robot.spec.mujoco.friction[0]))
+        self.qp = TaskSpaceId(
+            model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, config.gains
+        )
+        self.legs_ref = np.asarray(mj_layout.standing_qpos, float)[self.mj_qadr[self.held]]
+        self.pelvis_ref = wb.base0.rotation.copy()
+        coarse = setup.coarse
+        self.com = com_reference(
+            robot,
+            coarse * tl.dt,
+            tl.q[coarse],
+            tl.qd[coarse],
+            tl.qdd[coarse],
+            margin_m=config.zmp_margin_m,
+            max_shift_m=config.max_com_shift_m,
+        )
+        times = np.arange(tl.steps) * tl.dt
+        self.com_ref = self.com.sample(times)
+        self.feet_ref: list[pin.SE3] | None = None
+        self.tau = np.zeros(len(names))
+        self.accel = np.zeros(len(names))
+        self.ctrl = np.zeros(m.nu)
+        self.solve_s: list[float] = []
+        self.failures = self.torque_active = self.friction_active = 0
+
+    def state(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pinocchio q (xyzw quaternion), v (base velocity in the base frame) of a MuJoCo state."""
+        r, d = self.root_qadr, self.root_dadr
+        q = np.empty(self.model.nq)
+        q[:3] = qpos[r : r + 3]
+        w, x, y, z = qpos[r + 3 : r + 7]
+        q[3:7] = (x, y, z, w)
+        q[7:] = qpos[self.mj_qadr]
+        R = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        v = np.empty(self.model.nv)
+        v[:3] = R.T @ qvel[d : d + 3]  # MuJoCo: world linear velocity; pinocchio: base frame
+        v[3:6] = qvel[d + 3 : d + 6]  # both: angular velocity in the base frame
+        v[6:] = qvel[self.mj_dadr]
+        return q, v
+
+    def __call__(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        if k % self.period_steps == 0:
+            self._solve(k, qpos, qvel)
+        rm, u = self.rm, self.ctrl
+        # position actuators at the measured position (no force); velocity actuators at the
+        # velocity the QP's acceleration reaches by the next step: MuJoCo integrates their
+        # damping implicitly (an added inertia kv dt, 100x a G1 wrist's), which then adds nothing
+        # when the joint accelerates as planned and holds it to that acceleration between solves
+        jq, jv = qpos[self.mj_qadr], qvel[self.mj_dadr] + self.accel * self.tl.dt
+        u[rm.act_pos], u[rm.held_pos] = jq[self.tracked], jq[self.held]
+        u[rm.act_vel], u[rm.held_vel] = jv[self.tracked], jv[self.held]
+        return u.copy()
+
+    def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        q, v = self.state(qpos, qvel)
+        if self.feet_ref is None:  # the contacts are where the feet stand when control starts
+            pin.framesForwardKinematics(self.model, self.qp.data, q)
+            self.feet_ref = [pin.SE3(self.qp.data.oMf[f]) for f in self.qp.feet]
+        tl = self.tl
+        com = tuple(c[k] for c in self.com_ref)
+        upper = (tl.q[k], tl.qd[k], tl.qdd[k])
+        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, self.legs_ref)
+        self.solve_s.append(sol.solve_s)
+        if sol.ok:
+            self.tau, self.accel = sol.tau, sol.a[6:]
+            self.torque_active += sol.torque_bound_active
+            self.friction_active += sol.friction_bound_active
+        else:
+            self.failures += 1
+        rm, u = self.rm, self.ctrl
+        u[rm.act_ff], u[rm.held_ff] = self.tau[self.tracked], self.tau[self.held]
+
+    def figures(self) -> dict[str, Any]:
+        n = max(1, len(self.solve_s))
+        t = np.asarray(self.solve_s) * 1e6
+        return {
+            "wbc_qp_solves": len(self.solve_s),
+            "wbc_qp_failures": self.failures,
+            "wbc_qp_solve_us_median": float(np.median(t)) if len(t) else float("nan"),
+            "wbc_qp_solve_us_max": float(t.max()) if len(t) else float("nan"),
+            "wbc_torque_bound_active_fraction": self.torque_active / n,
+            "wbc_friction_bound_active_fraction": self.friction_active / n,
+            "wbc_com_shift_max_m": float(np.abs(self.com.shift).max()) if len(self.com.shift) else 0.0,
+        }
+
+
+register(Wbc())
