@@ -75,7 +75,7 @@ def timeline(
         qd_ref[: n_blend + 1] = sd[:, None] * delta
         qdd_ref[: n_blend + 1] = sdd[:, None] * delta
     end_speed = np.abs(qd_ref[min(n_settle + n_motion, T - 1)]) if n_motion > 0 else np.zeros(len(names))
-    n_stop = min(int(round(stop_s / dt)), n_hold)
+    n_stop = max(0, min(int(round(stop_s / dt)), n_hold - 1))  # its last sample inside the replay
     if n_stop > 1 and n_motion > 0 and end_speed.max() > 1e-6:
         # a plan that ends moving comes to rest (a quintic from its end state, stopping where a
         # constant deceleration would, within the position limits) instead of stopping dead

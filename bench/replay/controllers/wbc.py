@@ -24,10 +24,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from bench import metrics as mt
 from bench.footforce import pyramid_edges
 from bench.planzmp import WholeBody, plan_zmp
 from bench.replay.controllers import Command, ControlSetup, register
-from bench.replay.controllers.wbc_qp import Gains, TaskSpaceId
+from bench.replay.controllers.wbc_qp import Gains, Polygon, TaskSpaceId
 from bench.replay.controllers.wbc_reference import com_reference
 
 
@@ -35,8 +36,10 @@ from bench.replay.controllers.wbc_reference import com_reference
 class WbcConfig:
     control_hz: float = 250.0
     friction_share: float = 0.8  # of the model's friction coefficient, for the pyramids
-    zmp_margin_m: float = 0.02
+    zmp_margin_m: float = 0.01  # the ZMP the balance feedback asks for stays this far inside the soles
+    reference_margin_m: float = 0.02  # the centre-of-mass reference's ZMP, inside the soles
     max_com_shift_m: float = 0.08
+    upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
     gains: Gains = field(default_factory=Gains)
 
 
@@ -99,7 +102,7 @@ class WbcPolicy:
             tl.q[coarse],
             tl.qd[coarse],
             tl.qdd[coarse],
-            margin_m=config.zmp_margin_m,
+            margin_m=config.reference_margin_m,
             max_shift_m=config.max_com_shift_m,
         )
         times = np.arange(tl.steps) * tl.dt
@@ -137,6 +140,8 @@ class WbcPolicy:
         jq, jv = qpos[self.mj_qadr], qvel[self.mj_dadr] + self.accel * self.tl.dt
         u[rm.act_pos], u[rm.held_pos] = jq[self.tracked], jq[self.held]
         u[rm.act_vel], u[rm.held_vel] = jv[self.tracked], jv[self.held]
+        if self.cfg.upper_pd:
+            u[rm.act_pos], u[rm.act_vel] = self.tl.q[k], self.tl.qd[k]
         return u.copy()
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -144,6 +149,10 @@ class WbcPolicy:
         if self.feet_ref is None:  # the contacts are where the feet stand when control starts
             pin.framesForwardKinematics(self.model, self.qp.data, q)
             self.feet_ref = [pin.SE3(self.qp.data.oMf[f]) for f in self.qp.feet]
+            corners = np.concatenate(
+                [c @ f.rotation.T + f.translation for c, f in zip(self.qp.corners, self.feet_ref, strict=True)]
+            )
+            self.qp.support = Polygon(mt.support_polygon(corners[:, :2]), self.cfg.zmp_margin_m)
         tl = self.tl
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])

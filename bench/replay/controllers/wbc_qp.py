@@ -83,6 +83,7 @@ class TaskSpaceId:
         # edge weights in units of an even share of the weight: a well-scaled QP
         self.force_unit = model_weight(model) / self.K
         self.order = np.r_[np.arange(self.nv, self.nx), np.arange(self.nv)]
+        self.support: Polygon | None = None  # set by the controller once the feet are known
         self.mu_diamond = float(np.linalg.norm(self.edges[0, :2]) / self.edges[0, 2])
 
     def solve(
@@ -129,11 +130,9 @@ class TaskSpaceId:
             for c in cs:
                 Jc[k] = Jw[:3] - pin.skew(R @ c) @ Jw[3:]
                 k += 1
-        c_ref, cd_ref, cdd_ref = com_ref
         A = np.zeros((3, nx))
         A[:, :nv] = Jcom
-        kp = g.kp_com
-        task(A, cdd_ref + kp * (c_ref - com) + g.kd(kp) * (cd_ref - vcom) - com_drift, g.w_com)
+        task(A, self.com_acceleration(com, vcom, com_ref) - com_drift, g.w_com)
         # the pelvis: base angular acceleration (local axes) toward pelvis_ref (rotation matrix)
         A = np.zeros((3, nx))
         A[:, 3:6] = np.eye(3)
@@ -176,12 +175,54 @@ class TaskSpaceId:
         forces = x[nv:].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
         return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[:nv])
 
+    def com_acceleration(self, c: np.ndarray, cd: np.ndarray, ref: tuple) -> np.ndarray:
+        """The centre of mass's acceleration [3] to ask for: PD toward the reference, with the
+        horizontal part limited to what a ZMP inside the support polygon (`support`, shrunk by
+        its margin) can give: the point-mass ZMP p = c - c''/omega^2 plus what the plan's angular
+        momentum adds (`offset`) is clamped into the polygon, and c'' = omega^2 (c - p) again."""
+        g = self.g
+        c_ref, cd_ref, cdd_ref, offset = ref
+        kp = g.kp_com
+        out = cdd_ref + kp * (c_ref - c) + g.kd(kp) * (cd_ref - cd)
+        if self.support is not None:
+            omega2 = GRAVITY_MS2 / max(c[2], 0.1)
+            p = c[:2] - out[:2] / omega2
+            out[:2] = omega2 * (c[:2] - (self.support.clamp(p + offset) - offset))
+        return out
+
     def _active(self, tau: np.ndarray, forces: np.ndarray) -> tuple[bool, bool]:
-        torque = bool(np.any(np.abs(tau) >= 0.999 * self.effort))
-        loaded = forces[:, 2] > 1.0  # N
+        at_limit = np.abs(tau) >= 0.999 * self.effort
+        self.at_limit_count = getattr(self, "at_limit_count", np.zeros(len(tau))) + at_limit
+        torque = bool(np.any(at_limit))
+        loaded = forces[:, 2] > 0.05 * self.force_unit  # a corner carrying 5 % of its even share
         tangential = np.abs(forces[:, 0]) + np.abs(forces[:, 1])
         friction = bool(np.any(tangential[loaded] >= 0.99 * self.mu_diamond * forces[loaded, 2]))
         return torque, friction
+
+
+GRAVITY_MS2 = 9.81
+
+
+class Polygon:
+    """A convex polygon as half-planes n_i . p <= d_i, shrunk by `margin_m`, and the clamp of a
+    point into it along the ray to its centroid (closed form)."""
+
+    def __init__(self, corners_ccw: np.ndarray, margin_m: float):
+        v = np.asarray(corners_ccw, float)
+        edges = np.roll(v, -1, axis=0) - v
+        self.n = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1, keepdims=True)
+        self.d = np.einsum("ij,ij->i", self.n, v) - margin_m
+        self.centre = v.mean(axis=0)
+
+    def clamp(self, p: np.ndarray) -> np.ndarray:
+        ray = p - self.centre
+        reach = self.n @ ray
+        slack = self.d - self.n @ self.centre
+        out = reach > slack
+        if not out.any():
+            return p
+        t = np.min(slack[out] / reach[out])
+        return self.centre + max(0.0, t) * ray
 
 
 def model_weight(model: pin.Model) -> float:

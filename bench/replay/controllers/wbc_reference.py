@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.interpolate import make_interp_spline
 
-from bench.balance import cart_table_correction, zmp_target
+from bench.balance import GRAVITY, cart_table_correction, zmp_target
 from bench.planzmp import WholeBody
 
 
@@ -27,12 +27,19 @@ class ComReference(NamedTuple):
     times: np.ndarray  # [N] s, the coarse samples the reference was made at
     com: np.ndarray  # [N, 3] world
     shift: np.ndarray  # [N, 2] the horizontal shift from the plan's own centre of mass
+    # [N, 2] the plan's rigid-body ZMP minus its point-mass (cart-table) ZMP: what the upper
+    # body's angular momentum adds to the centre of pressure
+    zmp_offset: np.ndarray
 
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """c, c', c'' [len(t), 3] (cubic spline, clamped: at rest at both ends)."""
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """c, c', c'' [len(t), 3] (cubic spline, clamped: at rest at both ends), zmp_offset [len(t), 2]."""
         t = np.clip(np.asarray(t, float), self.times[0], self.times[-1])
+        if len(self.times) < 4:
+            n = len(t)
+            return np.tile(self.com[0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 2))
         s = make_interp_spline(self.times, self.com, k=3, bc_type="clamped")
-        return s(t), s.derivative(1)(t), s.derivative(2)(t)
+        off = np.stack([np.interp(t, self.times, self.zmp_offset[:, i]) for i in range(2)], axis=1)
+        return s(t), s.derivative(1)(t), s.derivative(2)(t), off
 
 
 def com_reference(
@@ -55,12 +62,15 @@ def com_reference(
         q[wb.upper_q] = qk
         com[k] = pin.centerOfMass(model, data, q)
     if len(times) < 4:
-        return ComReference(times, com, np.zeros((len(times), 2)))
+        return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
     zmp = wb.zmp(q_up, qd_up, qdd_up)
+    height = wb.com_height()
+    cdd = make_interp_spline(times, com, k=3, bc_type="clamped").derivative(2)(times)
+    offset = np.nan_to_num(zmp - (com[:, :2] - height / GRAVITY * cdd[:, :2]))
     dp = np.nan_to_num(zmp_target(zmp, wb.support_hull(), margin_m) - zmp)  # no support: nothing to move
     norm = np.linalg.norm(dp, axis=1, keepdims=True)
     dp *= np.minimum(1.0, max_zmp_step_m / np.maximum(norm, 1e-12))
-    raw = cart_table_correction(dp, float(times[1] - times[0]), wb.com_height())
+    raw = cart_table_correction(dp, float(times[1] - times[0]), height)
     shift = max_shift_m * np.tanh(raw / max_shift_m)
     com[:, :2] += shift
-    return ComReference(times, com, shift)
+    return ComReference(times, com, shift, offset)

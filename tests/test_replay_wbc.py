@@ -1,0 +1,153 @@
+"""The replay's controller seam and the closed-loop whole-body controller (`wbc`): standing, a
+push that tips the open-loop legs, determinism, one QP against the rigid-body dynamics, and a
+controller registered from outside."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bench.errors import BadInput
+from bench.motion import Motion
+from bench.replay import controllers, replay, replay_model, resolve_controller
+from bench.replay.controllers import Command, ControlSetup
+from bench.replay.controllers.held import Held
+from bench.replay.controllers.wbc import Wbc, WbcConfig, WbcPolicy
+from bench.robots import load_robot
+
+
+def still(robot, duration: float) -> Motion:
+    times = np.linspace(0.0, duration, 5)
+    return Motion.from_samples(times, np.tile(robot.upper_rest_q, (5, 1)), robot.upper_joint_names, robot=robot.name)
+
+
+def wave(robot, duration: float = 1.5) -> Motion:
+    """Both shoulders swing 0.3 rad (a motion with accelerations the upper body must track)."""
+    times = np.linspace(0.0, duration, 61)
+    q = np.tile(robot.upper_rest_q, (len(times), 1))
+    for j, name in enumerate(robot.upper_joint_names):
+        if "shoulder_pitch" in name or name in ("arm_left_1_joint", "arm_right_1_joint"):
+            q[:, j] += 0.3 * np.sin(np.pi * times / duration) ** 2
+    return Motion.from_samples(times, q, robot.upper_joint_names, robot=robot.name)
+
+
+@pytest.mark.parametrize("name", ["talos", "g1"])
+def test_wbc_stands_10_s(name):
+    robot = load_robot(name)
+    m = replay(robot, still(robot, 9.0), settle_s=0.5, hold_s=0.5, controller="wbc").metrics
+    assert m["sim_time_s"] == pytest.approx(10.0)
+    assert not m["fell"]
+    assert m["pelvis_drop_m"] < 0.005
+    assert m["min_zmp_margin_m"] > 0.03  # the centre of pressure stays well inside the soles
+    assert m["wbc_qp_failures"] == 0
+    assert m["joint_rmse_rad"] < 0.005
+    assert m["controller"] == "wbc" and "perfect" in m["state_estimation"]
+
+
+def test_push_that_tips_held_is_recovered_by_wbc():
+    robot = load_robot("g1")
+    push = np.zeros(replay_model(robot).model.nv)
+    push[0] = 0.3  # m/s forward at the pelvis (the whole robot): 0.3 x 33.3 kg = 10 N s of impulse
+    assert robot.mass_kg * push[0] == pytest.approx(10.0, rel=0.01)
+    kw = dict(settle_s=0.0, blend_s=0.0, hold_s=1.0, qvel0=push)
+    held = replay(robot, still(robot, 0.5), controller="held", **kw).metrics
+    wbc = replay(robot, still(robot, 0.5), controller="wbc", **kw).metrics
+    assert held["fell"]
+    assert not wbc["fell"]
+    assert wbc["end_com_margin_m"] > 0.01 and wbc["pelvis_drop_m"] < 0.02
+
+
+def test_wbc_is_deterministic_and_tracks_a_wave():
+    robot = load_robot("g1")
+    a = replay(robot, wave(robot), settle_s=0.3, hold_s=0.3, controller="wbc").metrics
+    b = replay(robot, wave(robot), settle_s=0.3, hold_s=0.3, controller="wbc").metrics
+    timing = ("wall_time_s", "rollout_wall_time_s", "model_build_s", "real_time_factor")
+    keep = [k for k in a if k not in timing and not k.startswith("wbc_qp_solve_us")]
+    assert {k: a[k] for k in keep} == {k: b[k] for k in keep}
+    assert not a["fell"] and a["joint_rmse_rad"] < 0.01
+
+
+def test_one_qp_balances_gravity_at_standing():
+    """At rest at the standing posture the QP's corner forces carry the weight, the base does not
+    accelerate, and its torques satisfy M a + h = S^T tau + sum J_k^T f_k (pinocchio RNEA)."""
+    robot = load_robot("talos")
+    rm = replay_model(robot)
+    motion = still(robot, 0.2)
+    from bench.plancheck import torques
+    from bench.replay import timeline
+
+    tl = timeline(robot, rm.layout.tracked_joints, motion, rm.dt, 0.0, 0.0, 0.0, 0.5, 0.0)
+    setup = ControlSetup(robot, rm, tl, torques(robot.upper_model, tl.q, tl.qd, tl.qdd), np.arange(0, tl.steps, 10))
+    pol = WbcPolicy(setup, WbcConfig())
+    qpos = np.asarray(robot.mj.standing_qpos, float)
+    q, v = pol.state(qpos, np.zeros(rm.model.nv))
+    np.testing.assert_allclose(q, robot.standing_q, atol=1e-12)
+    model, data = pol.model, pol.qp.data
+    pin.framesForwardKinematics(model, data, q)
+    feet = [pin.SE3(data.oMf[f]) for f in pol.qp.feet]
+    com = tuple(c[0] for c in pol.com_ref)
+    upper = (tl.q[0], tl.qd[0], tl.qdd[0])
+    sol = pol.qp.solve(q, v, feet, com, pol.pelvis_ref, upper, pol.legs_ref)
+    assert sol.ok
+    weight = robot.mass_kg * 9.81
+    assert sol.forces[:, 2].sum() == pytest.approx(weight, rel=1e-3)
+    assert np.abs(sol.a).max() < 1e-3
+    # the same equation from RNEA and the corner Jacobians
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    gen = np.zeros(model.nv)
+    k = 0
+    for f, corners in zip(pol.qp.feet, pol.qp.corners, strict=True):
+        J = pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
+        for c in corners:
+            Jc = J[:3] - pin.skew(data.oMf[f].rotation @ c) @ J[3:]
+            gen += Jc.T @ sol.forces[k]
+            k += 1
+    rnea = pin.rnea(model, data, q, v, sol.a)
+    np.testing.assert_allclose(rnea[:6], gen[:6], atol=1e-6 * weight)
+    np.testing.assert_allclose(rnea[6:] - gen[6:], sol.tau, atol=1e-6 * weight)
+
+
+class _HeldClosedLoop:
+    """A test controller: held's own controls, replayed step by step through the closed loop."""
+
+    name = "test-held-closed-loop"
+    description = "held's controls, one step at a time"
+
+    def prepare(self, setup: ControlSetup) -> Command:
+        cmd = Held().prepare(setup)
+
+        class Replayed:
+            period_steps = 1
+
+            def __call__(self, k, qpos, qvel):
+                return cmd.ctrl[k]
+
+            def figures(self):
+                return {"test_steps": len(cmd.ctrl)}
+
+        return Command(None, Replayed(), cmd.plan_zmp, cmd.metrics)
+
+
+def test_a_registered_controller_runs_through_the_seam():
+    robot = load_robot("g1")
+    controllers.register(_HeldClosedLoop())
+    assert "test-held-closed-loop" in controllers.names()
+    open_loop = replay(robot, wave(robot, 0.5), settle_s=0.2, hold_s=0.2).metrics
+    stepped = replay(robot, wave(robot, 0.5), settle_s=0.2, hold_s=0.2, controller="test-held-closed-loop").metrics
+    assert stepped["controller"] == "test-held-closed-loop" and stepped["test_steps"] == 900
+    # stepping MuJoCo from Python gives the same physics as mujoco.rollout
+    for key in ("joint_rmse_rad", "min_zmp_margin_m", "max_torque_demand_ratio", "hand_error_m", "pelvis_drop_m"):
+        assert stepped[key] == pytest.approx(open_loop[key], rel=1e-9, abs=1e-12), key
+
+
+def test_controller_names_and_the_balance_alias():
+    assert {"held", "cart-table", "wbc"} <= set(controllers.names())
+    assert resolve_controller(None, "cart-table", True).name == "cart-table"
+    assert resolve_controller(None, None, True).name == "held"
+    assert isinstance(resolve_controller("wbc", None, True), Wbc)
+    with pytest.raises(BadInput, match="unknown controller"):
+        resolve_controller("nope", None, True)
+    with pytest.raises(BadInput, match="contradicts"):
+        resolve_controller("wbc", "cart-table", True)
