@@ -198,6 +198,7 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
     if want_rrd:
         tmp.parent.mkdir(parents=True, exist_ok=True)
     result = replay(robot, motion, human=human, rrd_path=tmp if want_rrd else None, **settings)
+    row["controller"] = result.metrics.get("controller", settings.get("controller", "held"))
     for key, value in dict(result.metrics).items():
         if isinstance(value, str) or key == "robot":  # descriptions, not metrics
             continue

@@ -176,8 +176,7 @@ def expand_jobs(
         method = method_registry.get(m.method)
         cfg = method_registry.make_config(method, dict(m.overrides))
         configs[m.label] = _plain(method_registry.config_dict(cfg))
-    replay = dict(suite.replay)
-    _check_replay_settings(replay, suite.source)
+    replays = _replay_tables(suite.replay, suite.source)
     jobs: list[Job] = []
     for clip_path in clip_paths:
         clip_path = Path(clip_path)
@@ -186,7 +185,7 @@ def expand_jobs(
         clip_hash = file_sha256(clip_path) + (file_sha256(asf) if asf else "")
         common = dict(clip=cid, clip_path=str(clip_path), out_dir=str(out_dir), timeout_s=suite.timeout_s)
         for robot in suite.robots:
-            for m in suite.methods:
+            for m, replay in ((m, r) for m in suite.methods for r in replays):  # one run per controller
                 key = make_run_key(
                     {
                         "clip": clip_hash,
@@ -224,37 +223,42 @@ def expand_jobs(
                     if made_for is not None and made_for != robot:
                         continue  # another robot's file: not a run of this one
                 config = {"format": e.format, "fps": e.fps, "file": Path(found).name}
-                key = make_run_key(
-                    {
-                        "clip": clip_hash,
-                        "clip_id": cid,
-                        "robot": robots[robot],
-                        "label": e.label,
-                        "external": file_sha256(found),
-                        "config": config,
-                        "replay": replay,
-                        "code": version,
-                    }
-                )
-                jobs.append(
-                    Job(
-                        robot=robot,
-                        label=e.label,
-                        method="",
-                        overrides=(),
-                        config=config,
-                        run_key=key,
-                        replay=replay,
-                        source="external",
-                        motion_file=str(found),
-                        motion_format=e.format,
-                        fps=e.fps,
-                        asf=str(asf) if asf else None,
-                        code_version=version,
-                        **common,
-                    )
-                )
+                for replay in replays:
+                    args = (clip_hash, cid, robots, version, asf, common)
+                    jobs.append(_external_job(e, robot, found, config, replay, *args))
     return jobs, notes
+
+
+def _external_job(e, robot, found, config, replay, clip_hash, cid, robots, version, asf, common) -> Job:
+    """The Job of one external motion file replayed under one controller's settings."""
+    key = make_run_key(
+        {
+            "clip": clip_hash,
+            "clip_id": cid,
+            "robot": robots[robot],
+            "label": e.label,
+            "external": file_sha256(found),
+            "config": config,
+            "replay": replay,
+            "code": version,
+        }
+    )
+    return Job(
+        robot=robot,
+        label=e.label,
+        method="",
+        overrides=(),
+        config=config,
+        run_key=key,
+        replay=replay,
+        source="external",
+        motion_file=str(found),
+        motion_format=e.format,
+        fps=e.fps,
+        asf=str(asf) if asf else None,
+        code_version=version,
+        **common,
+    )
 
 
 @functools.cache
@@ -268,22 +272,16 @@ def _robot_of(path: Path, fmt: str, fps: float | None) -> str | None:
         return None
 
 
-def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
-    """[replay] keys are bench.replay.replay keyword arguments, plus rrd and timeseries (bools)."""
-    import inspect
+def _replay_tables(settings: dict[str, Any], source: Any) -> list[dict[str, Any]]:
+    """The [replay] table (bench.replay.settings) as one plain table per controller: each a
+    run's `replay` settings and part of its run key."""
+    from bench.replay.settings import parse_replay, settings_table
 
-    from bench.replay import replay
+    def bad(message: str, _key: str | None = None) -> BadInput:
+        return BadInput(message, source)
 
-    params = inspect.signature(replay).parameters
-    allowed = {n for n, p in params.items() if p.kind == p.KEYWORD_ONLY and n not in ("human", "rrd_path")}
-    for key, value in settings.items():
-        if key in ("rrd", "timeseries"):
-            if not isinstance(value, bool):
-                raise BadInput(f"[replay] {key} must be true or false", source)
-        elif key not in allowed:
-            raise BadInput(
-                f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
-            )
+    s = parse_replay(settings, bad)
+    return [settings_table(s, c) for c in s.controllers]
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

@@ -15,8 +15,9 @@ A suite is a TOML file, `bench/suites/<name>.toml` or any user file:
     method = "alm"
     knot_spacing = 0.05
 
-    [replay]                                              # keyword arguments of bench.replay.replay
-    hold_s = 1.0                                          # (plus rrd = true|false, timeseries = true|false)
+    [replay]                                              # bench.replay.settings: controller(s), durations,
+    controllers = ["held", "wbc"]                         # rrd, timeseries; one run per controller
+    hold_s = 1.0
 
     [[external]]                                          # motions made by another tool, scored alike
     label = "gmr"
@@ -168,8 +169,9 @@ def parse_suite(data: dict[str, Any], path: Path | None, text: str = "", sha: st
     if not labels:
         raise bad("the suite names no methods and no external entries", "methods")
     replay = data.get("replay", {})
-    if not isinstance(replay, dict):
-        raise bad("[replay] must be a table of settings", "replay")
+    from bench.replay.settings import parse_replay
+
+    parse_replay(replay, bad)  # typed and checked here, with the file's line
     subfolders = data.get("subfolders", False)
     if not isinstance(subfolders, bool):
         raise bad("subfolders must be true or false", "subfolders")
