@@ -39,6 +39,8 @@ class WbcConfig:
     zmp_margin_m: float = 0.01  # the ZMP the balance feedback asks for stays this far inside the soles
     reference_margin_m: float = 0.02  # the centre-of-mass reference's ZMP, inside the soles
     max_com_shift_m: float = 0.08
+    zmp_clamp: bool = False  # limit the centre of mass's acceleration to a ZMP inside the soles (off: it tipped
+    # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
     gains: Gains = field(default_factory=Gains)
 
@@ -152,7 +154,8 @@ class WbcPolicy:
             corners = np.concatenate(
                 [c @ f.rotation.T + f.translation for c, f in zip(self.qp.corners, self.feet_ref, strict=True)]
             )
-            self.qp.support = Polygon(mt.support_polygon(corners[:, :2]), self.cfg.zmp_margin_m)
+            if self.cfg.zmp_clamp:
+                self.qp.support = Polygon(mt.support_polygon(corners[:, :2]), self.cfg.zmp_margin_m)
         tl = self.tl
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
@@ -174,6 +177,7 @@ class WbcPolicy:
             "wbc_qp_solves": len(self.solve_s),
             "wbc_qp_failures": self.failures,
             "wbc_qp_solve_us_median": float(np.median(t)) if len(t) else float("nan"),
+            "wbc_qp_solve_us_p95": float(np.percentile(t, 95)) if len(t) else float("nan"),
             "wbc_qp_solve_us_max": float(t.max()) if len(t) else float("nan"),
             "wbc_torque_bound_active_fraction": self.torque_active / n,
             "wbc_friction_bound_active_fraction": self.friction_active / n,
