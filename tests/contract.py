@@ -1,6 +1,7 @@
 """CONTRACT.md field lists, stated once for the tests (independently of the implementation)."""
 
 REPLAY_KEYS = (
+    "controller",
     "fell",
     "min_zmp_margin_m",
     "zmp_outside_fraction",

@@ -28,7 +28,7 @@ def test_gmr_outputs_replay_on_g1(stem: str, replay) -> None:
     m = replay(load_robot("g1"), imp.motion).metrics
     for key in REPLAY_KEYS:
         assert key in m, key
-        if key != "fell":
+        if key not in ("fell", "controller"):
             assert np.isfinite(m[key]), key
     assert m["sim_time_s"] == pytest.approx(imp.motion.duration_s + 2.0, abs=0.01)  # settle + hold, 1 s each
 
@@ -45,5 +45,8 @@ def test_every_format_replays_to_the_same_metrics(tmp_path: Path, replay) -> Non
     for fmt, m in metrics.items():
         for key in REPLAY_KEYS:
             if key == "wall_time_s":
+                continue
+            if key == "controller":
+                assert m[key] == ref[key] == "held"
                 continue
             assert m[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-9), (fmt, key)

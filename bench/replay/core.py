@@ -129,13 +129,13 @@ def replay(
     frames = [upper.getFrameId(robot.keypoint_frames[h]) for h in ("right_hand", "left_hand")]
     hands_sim = _hands(upper, frames, tr.qpos[rows][:, rm.tracked_qadr])
     hands_plan = _hands(upper, frames, tl.q[rows])
-    metrics, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan)
+    scored, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan)
+    metrics: dict[str, Any] = {"controller": ctl.name, **scored}  # CONTRACT order: the controller first
     metrics["hand_error_is"] = (
         f"RMS over the motion sampled at {1.0 / (step * dt):g} Hz and both hands of |p_sim - p_plan|, "
         "pelvis frame (fixed-base upper-body kinematics)"
     )
     metrics["robot"] = robot.name
-    metrics["controller"] = ctl.name
     metrics["controller_is"] = ctl.description
     metrics.update(cmd.metrics)
     if cmd.policy is not None:
