@@ -39,7 +39,10 @@ class Gains:
     kp_foot: float = 400.0
     kp_com: float = 60.0
     kp_pelvis: float = 200.0
-    kp_upper: float = 400.0
+    # 0: the QP asks the upper body for the plan's acceleration and the joints' own PD actuators
+    # (the robot's gains, as under held) do the feedback; PD here too (400) double-counted it and
+    # set Talos's wrists oscillating (a fall 2.5 s into a walk that held stands through)
+    kp_upper: float = 0.0
     kp_legs: float = 50.0
 
     def kd(self, kp: float) -> float:
