@@ -163,15 +163,15 @@ def expand_jobs(
         with entry_of(suite, f"[methods.{m.label}]"):  # a bad setting names the suite file and line
             cfg = method_registry.make_config(method, dict(m.overrides))
         configs[m.label] = plain(method_registry.config_dict(cfg))
-    replay = dict(suite.replay)
     with entry_of(suite, "[replay]"):
-        _check_replay_settings(replay, None)
+        replays = _replay_tables(suite.replay)
     jobs: list[Job] = []
     for clip_path in clip_paths:
-        clip = _ClipRuns(suite, Path(clip_path), out_dir, robots, replay, version)
-        jobs += clip.method_jobs(configs)
-        jobs += clip.external_jobs(notes)
-    return jobs, notes
+        for replay in replays:  # one run per controller, the plan computed by each
+            clip = _ClipRuns(suite, Path(clip_path), out_dir, robots, replay, version)
+            jobs += clip.method_jobs(configs)
+            jobs += clip.external_jobs(notes)
+    return jobs, list(dict.fromkeys(notes))
 
 
 class _ClipRuns:
@@ -262,27 +262,16 @@ def _robot_of(path: Path, fmt: str, fps: float | None) -> str | None:
         return None
 
 
-def _check_replay_settings(settings: dict[str, Any], source: Any) -> None:
-    """[replay] keys are bench.replay.replay keyword arguments, plus rrd and timeseries (bools)."""
-    import inspect
+def _replay_tables(settings: dict[str, Any]) -> list[dict[str, Any]]:
+    """The [replay] table (bench.replay.settings, typed and bounded) as one plain table per
+    controller: each a run's `replay` settings and part of its run key."""
+    from bench.replay.settings import parse_replay, settings_table
 
-    from bench.replay import replay
+    def bad(message: str, _key: str | None = None) -> BadInput:
+        return BadInput(message)
 
-    params = inspect.signature(replay).parameters
-    allowed = {n for n, p in params.items() if p.kind == p.KEYWORD_ONLY and n not in ("human", "rrd_path")}
-    for key, value in settings.items():
-        if key in ("rrd", "timeseries"):
-            if not isinstance(value, bool):
-                raise BadInput(f"[replay] {key} must be true or false", source)
-        elif key not in allowed:
-            raise BadInput(
-                f"unknown [replay] setting {key!r} (known: rrd, timeseries, {', '.join(sorted(allowed))})", source
-            )
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            # durations make the replay's sample count (1 kHz): at most a minute each; rates <= 1 kHz
-            low, high = (1.0, 1000.0) if key.endswith("_hz") else (0.0, 60.0)
-            if not low <= value <= high:
-                raise BadInput(f"[replay] {key} = {value!r}: expected a finite number in [{low:g}, {high:g}]", source)
+    s = parse_replay(settings, bad)
+    return [settings_table(s, c) for c in s.controllers]
 
 
 def _match_external(folder: Path, cid: str, robot: str) -> Path | None:

@@ -26,7 +26,7 @@ from bench.jsonable import to_jsonable
 
 ROWS_DIR = "rows"
 REJECTED_DIR = "rows-rejected"
-ID_COLUMNS = ["clip", "robot", "method", "status", "error", "run_key"]
+ID_COLUMNS = ["clip", "robot", "method", "controller", "status", "error", "run_key"]
 RETARGET_COLUMNS = ["solve_time_s", "iterations", "clip_duration_s", "motion_duration_s", "time_stretch"]
 TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at", "worker")
 
@@ -143,7 +143,7 @@ def done_keys(out_dir: Path) -> set[str]:
 
 
 def select_rows(rows: list[dict[str, Any]], current: list[str] | None = None) -> list[dict[str, Any]]:
-    """One row per clip x robot x method: the one whose key is in `current` (the suite just run,
+    """One row per clip x robot x method x controller: the one whose key is in `current` (the suite just run,
     in its order) when there is one, else the latest; current rows first, in `current`'s order."""
     by_key = {r["run_key"]: r for r in rows}
     chosen: dict[tuple, dict] = {}
@@ -152,13 +152,13 @@ def select_rows(rows: list[dict[str, Any]], current: list[str] | None = None) ->
         row = by_key.get(key)
         if row is None:
             continue
-        ident = (row["clip"], row["robot"], row["method"])
+        ident = (row["clip"], row["robot"], row["method"], row.get("controller") or "held")
         if ident not in chosen:
             order.append(ident)
         chosen[ident] = row
     rest: dict[tuple, dict] = {}
     for row in rows:  # oldest first: later ones win
-        ident = (row["clip"], row["robot"], row["method"])
+        ident = (row["clip"], row["robot"], row["method"], row.get("controller") or "held")
         if ident not in chosen:
             rest[ident] = row
     return [chosen[i] for i in order] + [rest[i] for i in sorted(rest)]

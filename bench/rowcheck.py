@@ -29,6 +29,8 @@ def row_problem(row: Any, file_name: str) -> str | None:
     for key in TEXT_COLUMNS:
         if not isinstance(row.get(key), str):
             return f"{key} is missing or not a string"
+    if row.get("controller") is not None and not isinstance(row["controller"], str):  # old rows: none
+        return "controller is not a string"
     if row["status"] not in STATUSES:
         return f"status {row['status'][:40]!r} is not one of {', '.join(STATUSES)}"
     if not is_name(row["run_key"]) or file_name != f"{row['run_key']}.json":

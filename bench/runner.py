@@ -60,6 +60,7 @@ def finish_row(job: Job, row: dict) -> dict:
         "clip": job.clip,
         "robot": job.robot,
         "method": job.label,
+        "controller": job.replay.get("controller", "held"),  # the replay's controller (bench.replay.settings)
         "status": row.get("status", "failed"),
         "error": row.get("error", "") or "",
         "run_key": job.run_key,

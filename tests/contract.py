@@ -5,6 +5,7 @@ controller seam and the self-collision figures land (issues 14, 16).
 """
 
 REPLAY_KEYS = (
+    "controller",
     "fell",
     "fall_time_s",
     "min_zmp_margin_m",

@@ -32,6 +32,8 @@ def test_gmr_outputs_replay_on_g1(stem: str, replay) -> None:
         assert key in m, key
         if key == "fall_time_s" and not m["fell"]:
             assert m[key] is None  # no fall, no time
+        elif key == "controller":
+            assert m[key] == "held"
         elif key not in ("fell", "success"):
             assert np.isfinite(m[key]), key
     assert m["sim_time_s"] == pytest.approx(imp.motion.duration_s + 2.0, abs=0.01)  # settle + hold, 1 s each
@@ -50,7 +52,7 @@ def test_every_format_replays_to_the_same_metrics(tmp_path: Path, replay) -> Non
         for key in REPLAY_KEYS:
             if key == "wall_time_s":
                 continue
-            if ref[key] is None or isinstance(ref[key], bool):
+            if ref[key] is None or isinstance(ref[key], (bool, str)):
                 assert m[key] == ref[key], (fmt, key)
                 continue
             assert m[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-9), (fmt, key)

@@ -74,7 +74,7 @@ def test_columns_follow_the_contract_and_parquet_equals_csv(tmp_path):
     results.write_row(tmp_path, _row("b", "alm", "k2", "t2", status="failed", error="boom"))
     df = results.write_tables(tmp_path, current=["k1", "k2"])
     cols = list(df.columns)
-    assert cols[:6] == ["clip", "robot", "method", "status", "error", "run_key"]
+    assert cols[:7] == ["clip", "robot", "method", "controller", "status", "error", "run_key"]  # CONTRACT order
     assert cols.index("solve_time_s") < cols.index("plan_max_torque_ratio") < cols.index("fidelity_joint_rmse_rad")
     assert cols.index("fidelity_joint_rmse_rad") < cols.index("sim_fell") < cols.index("motion_path")
     assert cols.index("motion_path") < cols.index("rrd_path") < cols.index("extra_note")

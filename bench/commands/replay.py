@@ -21,6 +21,7 @@ from bench.commands import emit
 from bench.errors import BadInput
 
 CONTRACT_KEYS = (
+    "controller",
     "fell",
     "fall_time_s",
     "min_zmp_margin_m",
@@ -46,8 +47,9 @@ def replay(
     as_json: bool,
     balance: str = "none",
     clip: Path | None = None,
+    controller: str | None = None,
 ) -> None:
-    emit(replay_file(file, robot, format, fps, rrd, balance, clip=clip), as_json, _text)
+    emit(replay_file(file, robot, format, fps, rrd, balance, clip=clip, controller=controller), as_json, _text)
 
 
 def _import(file: Path, robot: str | None, format: str, fps: float | None) -> tuple[Any, dict[str, Any]]:
@@ -112,10 +114,13 @@ def replay_file(
     rrd: Path | None = None,
     balance: str = "none",
     clip: Path | None = None,
+    controller: str | None = None,
 ) -> dict[str, Any]:
     from bench.replay import replay as run
+    from bench.replay import resolve_controller
     from bench.robots import load_robot
 
+    resolve_controller(controller, balance, True)  # a bad name is bad input before any work
     file = Path(file)
     motion, described = _import(file, robot, format, fps)
     name = robot or described.get("robot") or motion.robot
@@ -127,7 +132,8 @@ def replay_file(
         raise BadInput("no such clip file (--clip)", clip)
     if rrd is not None:
         human = _human(clip, motion)
-    result = run(rob, motion, human=human, rrd_path=None if rrd is None else str(rrd), balance=balance)
+    rrd_path = None if rrd is None else str(rrd)
+    result = run(rob, motion, human=human, rrd_path=rrd_path, balance=balance, controller=controller)
     m = result.metrics
     out = {k: m[k] for k in CONTRACT_KEYS}
     out.update({k: v for k, v in m.items() if k not in out})
