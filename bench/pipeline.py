@@ -26,7 +26,15 @@ from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.robots import load_robot
 from methods import MethodResult
 
-PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
+PLAN_KEYS = (
+    "max_torque_ratio",
+    "max_velocity_ratio",
+    "max_position_violation_rad",
+    "min_self_distance_m",
+    "self_collision_fraction",
+    "min_self_distance_time_s",
+)
+PLAN_TEXT_KEYS = ("min_self_distance_pair",)
 FIDELITY_KEYS = ("joint_rmse_rad", "keypoint_rmse_m")
 
 
@@ -72,7 +80,7 @@ def retarget_human(
         result = MethodResult("failed", None, 0, time.perf_counter() - t0, _one_line(exc), {})
     plan = fid = None
     if result.motion is not None and result.status != "failed":
-        plan = check_plan(problem.model, problem.limits, result.motion)
+        plan = check_plan(problem.model, problem.limits, result.motion, collision=problem.collision)
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)
     return Retargeted(human, robot, problem, result, plan, fid, record)
@@ -128,7 +136,10 @@ def _record(human, robot: str, method: str, result: MethodResult, plan, fid) -> 
         "clip_duration_s": float(human.duration_s),
         "motion_duration_s": float(duration),
         "time_stretch": float(duration / human.duration_s) if human.duration_s > 0 else nan,
-        "plan": {k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
+        "plan": {
+            **{k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
+            **{k: (str(getattr(plan, k)) if plan is not None else "") for k in PLAN_TEXT_KEYS},
+        },
         "fidelity": {k: (float(getattr(fid, k)) if fid is not None else nan) for k in FIDELITY_KEYS},
     }
 

@@ -3,6 +3,9 @@
 Independent of every solver: the motion is re-sampled at 1 kHz, torques come from pinocchio's
 RNEA on the fixed-base upper-body model (tau = M(q) qdd + C(q, qd) qd + g(q), the pelvis held
 still and upright), and each figure is max over joints and samples of |value| / limit.
+Self-collision (when the robot's collision model is given, bench.selfcollision): the least signed
+distance over the samples and the pairs (negative = penetration), where and when, and the share
+of samples with a penetration.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import pinocchio as pin
 from bench.ik import Keypoints
 from bench.motion import Motion
 from bench.problem import Limits, Problem
+from bench.selfcollision import SelfCollision
 
 
 class PlanCheck(NamedTuple):
@@ -29,6 +33,10 @@ class PlanCheck(NamedTuple):
     worst_position_time_s: float
     samples: int
     rate_hz: float
+    min_self_distance_m: float = float("nan")  # signed, m (nan: no collision model given)
+    min_self_distance_pair: str = ""  # "bodyA|bodyB"
+    min_self_distance_time_s: float = float("nan")
+    self_collision_fraction: float = float("nan")  # share of samples with a pair closer than 0
 
     def limits_dict(self) -> dict[str, float]:
         """The three CONTRACT `plan` fields."""
@@ -60,8 +68,11 @@ def sample_times(motion: Motion, rate_hz: float = 1000.0) -> np.ndarray:
     return np.linspace(motion.t_start, motion.t_end, n)
 
 
-def check_plan(model: pin.Model, limits: Limits, motion: Motion, rate_hz: float = 1000.0) -> PlanCheck:
-    """Sample `motion` at `rate_hz` and compare position, velocity and RNEA torque with `limits`."""
+def check_plan(
+    model: pin.Model, limits: Limits, motion: Motion, rate_hz: float = 1000.0, collision: SelfCollision | None = None
+) -> PlanCheck:
+    """Sample `motion` at `rate_hz` and compare position, velocity and RNEA torque with `limits`;
+    with `collision` (bench.selfcollision.for_robot) also the self-collision distances."""
     names = tuple(model.names[1:])
     if tuple(motion.joint_names) != names:
         raise ValueError(f"motion joints {motion.joint_names} are not the model's {names}")
@@ -81,7 +92,16 @@ def check_plan(model: pin.Model, limits: Limits, motion: Motion, rate_hz: float 
     pv, pj, pt = worst(over)
     if pv == 0.0:
         pj, pt = "", float("nan")
-    return PlanCheck(tr, vr, pv, tj, tt, vj, vt, pj, pt, len(t), float(rate_hz))
+    out = PlanCheck(tr, vr, pv, tj, tt, vj, vt, pj, pt, len(t), float(rate_hz))
+    if collision is None:
+        return out
+    sc = collision.check(s.q)
+    return out._replace(
+        min_self_distance_m=sc.min_distance_m,
+        min_self_distance_pair=sc.pair,
+        min_self_distance_time_s=float(t[sc.time_index]) if sc.time_index >= 0 else float("nan"),
+        self_collision_fraction=sc.colliding_fraction,
+    )
 
 
 def fidelity(problem: Problem, motion: Motion) -> Fidelity:

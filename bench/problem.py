@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -42,6 +43,7 @@ class Problem:
     sigma: float  # weight of the keypoint term against the joint term
     q_start: np.ndarray  # [J] rest posture at the start
     q_end: np.ndarray  # [J] rest posture at the end
+    collision: Any = None  # bench.selfcollision.SelfCollision on `model`, or None (no self-collision)
 
     @property
     def n_frames(self) -> int:

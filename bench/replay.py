@@ -52,6 +52,8 @@ _CON_FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
 _CON_FORCE = 1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
 _CON_TORQUE = 1 << int(mujoco.mjtConDataField.mjCONDATA_TORQUE)
 _CON_POS = 1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
+_CON_DIST = 1 << int(mujoco.mjtConDataField.mjCONDATA_DIST)
+_REDUCE_MINDIST = 1
 _REDUCE_NETFORCE = 3  # contact sensor reduce="netforce": net wrench about the force-weighted centroid
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -79,6 +81,7 @@ class _Sensors(NamedTuple):
     floor_wrench: slice  # found, force[3], torque[3], pos[3] of every robot-floor contact
     foot_found: list[int]  # sensordata column: contacts of foot i with the floor
     all_found: int  # every contact in the model
+    self_contact: slice  # found, dist of the deepest robot-robot contact
     corners: slice  # [F * C * 3] sole corner positions (world)
     joint_frc: slice  # applied actuator torque of every tracked joint (after the clamp)
 
@@ -140,6 +143,7 @@ class ReplayModel:
             floor_wrench=cols("replay_floor"),
             foot_found=[cols(f"replay_foot{i}").start for i in range(F)],
             all_found=cols("replay_all").start,
+            self_contact=cols("replay_self"),
             corners=slice(c0, c0 + 3 * sum(self.n_corners)),
             joint_frc=slice(cols("replay_jfrc0").start, cols(f"replay_jfrc{len(layout.tracked_joints) - 1}").stop),
         )
@@ -200,6 +204,15 @@ class ReplayModel:
                 intprm=[_CON_FOUND, 0, 1],
             )
         spec.add_sensor(name="replay_all", type=S.mjSENS_CONTACT, intprm=[_CON_FOUND, 0, 1])
+        spec.add_sensor(  # robot against robot (subtree vs subtree: the floor is not in it)
+            name="replay_self",
+            type=S.mjSENS_CONTACT,
+            objtype=O.mjOBJ_XBODY,
+            objname=layout.root_body,
+            reftype=O.mjOBJ_XBODY,
+            refname=layout.root_body,
+            intprm=[_CON_FOUND | _CON_DIST, _REDUCE_MINDIST, 1],
+        )
         for i, (body, corners) in enumerate(zip(layout.foot_bodies, layout.sole_corners, strict=True)):
             b = spec.body(body)
             for k, c in enumerate(np.asarray(corners, dtype=float)):
@@ -267,6 +280,8 @@ class Trace(NamedTuple):
     all_found: np.ndarray  # [T] every contact
     corners: np.ndarray  # [T, F, C, 3] sole corners in the world
     wall_time_s: float  # the rollout alone
+    self_found: np.ndarray | None = None  # [T] robot-robot contacts
+    self_dist: np.ndarray | None = None  # [T] signed distance of the deepest one (0 if none)
 
 
 def simulate(
@@ -315,6 +330,8 @@ def simulate(
         all_found=sd[:, s.all_found].astype(int),
         corners=sd[:, s.corners].reshape(len(sd), F, C, 3),
         wall_time_s=wall,
+        self_found=sd[:, s.self_contact.start].astype(int),
+        self_dist=sd[:, s.self_contact.start + 1].copy(),
     )
 
 
@@ -393,6 +410,7 @@ def score(
         "joint_rmse_rad": mt.joint_rmse(q_sim[during], tr.q_ref[during]),
         "hand_error_m": hands.rms_m,
         "self_collision_steps": int(np.count_nonzero(self_contacts > 0)),
+        **_self_contact(rm, tr),
         "sim_time_s": float(T * rm.dt),
         "wall_time_s": tr.wall_time_s,
         # extras
@@ -448,6 +466,15 @@ def score(
         motion_s=motion_steps * rm.dt,
     )
     return metrics, series
+
+
+def _self_contact(rm: ReplayModel, tr: Trace) -> dict[str, Any]:
+    """Robot-robot contact figures (bench.selfcollision.replay_self_contact) of a trace."""
+    from bench.selfcollision import replay_self_contact
+
+    if tr.self_found is None:
+        return {}
+    return replay_self_contact(rm.model, tr.qpos, tr.self_found, tr.self_dist, rm.layout.floor_geom)
 
 
 def _end_com_margin(rm: ReplayModel, tr: Trace) -> float:

@@ -104,7 +104,7 @@ def _external(job: Job) -> dict[str, Any]:
     motion = imported.motion
     human = _human(job.clip_path, job.asf)
     problem = build_problem(human, robot)
-    plan = check_plan(robot.upper_model, robot.limits, motion)
+    plan = check_plan(robot.upper_model, robot.limits, motion, collision=problem.collision)
     clip_s = problem.duration_s
     row: dict[str, Any] = {
         "status": "ok",

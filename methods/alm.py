@@ -40,6 +40,7 @@ from methods import MethodResult
 
 CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
 CERTIFY_Q_TOL = 1e-6  # rad
+COL_SCALE = 0.01  # m: self-collision rows (d_min - d) / COL_SCALE, so 1 = a centimetre
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,10 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
+    self_collision: bool = True  # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision)
+    d_min_m: float = 0.01  # least distance the solver keeps between two bodies
+    collision_screen_m: float = 0.02  # pairs within d_min + this at a constraint sample get a row
+    collision_near_m: float = 0.005  # collision rows this close to d_min join the GN model
 
 
 class _Sampling(NamedTuple):
@@ -198,11 +203,86 @@ class _Solver:
         self.band.add_kron_diag(ab_t, r.span, r.bdd, wt)
         self.ab_metric = self.band.free(ab_t)
         self.set_constraint_times(cons_times)
+        self.collision = _collision(problem, cfg)
+        self.clearance = self.collision.clearance(cfg.d_min_m) if self.collision is not None else np.zeros(0)
+        self._set_collision_rows(np.zeros(0), np.zeros(0, int))
+        self.col_old_index = self.col_old_source = np.zeros(0, int)
         self.n_free = (self.nc - 2 * bspline.N_FIXED) * self.J
-        self.stats = {"rnea": 0, "rnea_derivatives": 0, "fk": 0, "jacobians": 0, "fd_rnea": 0, "fd_fk": 0}
+        self.stats = {
+            "rnea": 0,
+            "rnea_derivatives": 0,
+            "fk": 0,
+            "jacobians": 0,
+            "fd_rnea": 0,
+            "fd_fk": 0,
+            "collision_distances": 0,
+        }
 
     def set_constraint_times(self, times):
         self.cons = bspline.basis(self.knots, np.sort(times))
+
+    # --- self-collision rows: d(pair, q(t)) >= d_min at (t, pair) --------------------------
+    def _set_collision_rows(self, times, pairs):
+        order = np.lexsort((pairs, times))  # by time: rows of one instant share the kinematics
+        self.col_t, self.col_pair = np.asarray(times, float)[order], np.asarray(pairs, int)[order]
+        self.colb = bspline.basis(self.knots, self.col_t) if len(self.col_t) else None
+        return order
+
+    @property
+    def n_col(self) -> int:
+        return len(self.col_t)
+
+    def full_multipliers(self, lam: tuple) -> tuple:
+        """(torque, speed, position[, collision]): zero collision multipliers when not given."""
+        return lam if len(lam) == 4 else (*lam, np.zeros(self.n_col))
+
+    def _add_collision_rows(self, times, pairs) -> int:
+        """Append the rows not there yet; col_old_index/source map the old multipliers."""
+        have = set(zip(np.round(self.col_t, 9).tolist(), self.col_pair.tolist(), strict=True))
+        pairs = np.asarray(pairs, int)
+        new = sorted({(t, k) for t, k in zip(np.round(times, 9).tolist(), pairs.tolist(), strict=True)} - have)
+        n_old = self.n_col
+        self.col_old_index = self.col_old_source = np.arange(n_old)
+        if not new:
+            return 0
+        t_all = np.concatenate([self.col_t, [t for t, _ in new]])
+        k_all = np.concatenate([self.col_pair, [k for _, k in new]]).astype(int)
+        order = self._set_collision_rows(t_all, k_all)
+        pos = np.empty(len(order), int)
+        pos[order] = np.arange(len(order))
+        self.col_old_index = pos[:n_old]
+        return len(new)
+
+    def screen_collisions(self, x) -> int:
+        """Rows for the (constraint sample, pair)s within d_min + collision_screen_m at x."""
+        if self.collision is None:
+            return 0
+        q = bspline.evaluate(self.cons, self.coefs(x))
+        rows, pairs, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
+        return self._add_collision_rows(self.cons.times[rows], pairs)
+
+    def collision_rows_for(self, x, self_check) -> int:
+        """After a certification: rows where the 1 kHz check found penetrations (on a 5 ms grid)
+        and the constraint samples' pairs that came close; the number of new rows."""
+        if self.collision is None:
+            return 0
+        times, pairs = [], []
+        q = bspline.evaluate(self.cons, self.coefs(x))
+        rows, close, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
+        times.append(self.cons.times[rows])
+        pairs.append(close)
+        if self_check is not None and len(self_check["times"]):
+            times.append(np.round(np.asarray(self_check["times"]) / 0.005) * 0.005)
+            pairs.append(np.asarray(self_check["pairs"], int))
+        return self._add_collision_rows(np.concatenate(times), np.concatenate(pairs))
+
+    def collision_distances(self, C, need_grad: bool):
+        """Signed distance [R] of each collision row and its gradient wrt q at the row [R, J]."""
+        if self.n_col == 0:
+            return np.zeros(0), (np.zeros((0, self.J)) if need_grad else None)
+        q = bspline.evaluate(self.colb, C)
+        self.stats["collision_distances"] += self.n_col
+        return self.collision.row_distances(q, self.col_pair, need_grad)
 
     # --- evaluation -------------------------------------------------------------------------
     def coefs(self, x):
@@ -301,8 +381,12 @@ class _Solver:
         qs, vs, as_ = (bspline.evaluate(c, C, nu) for nu in range(3))
         tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
         self.stats["rnea"] += len(qs)
-        g = self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0))
-        lam_t, lam_v, lam_q = lam
+        dist, dgrad = self.collision_distances(C, need_grad)
+        lam = self.full_multipliers(lam)
+        g = (
+            *self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0)),
+            (self.clearance[self.col_pair] - dist) / COL_SCALE,
+        )
         phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
         L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2)
         merit = L + self.w_acc * np.sum(qdd_r**2) + 0.5 * rho * sum(np.sum(p**2) for p in phi)
@@ -312,7 +396,7 @@ class _Solver:
         grad = f.matrices[0].T @ (2 * self.w_track * rq)
         grad += f.matrices[0].T @ np.einsum("nij,ni->nj", Jp, 2 * self.w_kp * rp)
         grad += self.reg.matrices[2].T @ (2 * self.w_acc * qdd_r)
-        ph_t, ph_v, ph_q = phi  # each [2, ...]: upper and lower bound
+        ph_t, ph_v, ph_q, ph_c = phi  # each [2, ...]: upper and lower bound; ph_c [R]
         w_t = rho * (ph_t[0] - ph_t[1]) / self.tau_lim
         w_v = rho * (ph_v[0] - ph_v[1]) / self.qd_lim
         # the Gauss-Newton model holds the active rows and those within `near_active` of becoming
@@ -352,11 +436,24 @@ class _Solver:
         ab[0, J:] += hv.reshape(-1)
         ab[0, :-J] += hv.reshape(-1)
         ab[J, :-J] -= hv.reshape(-1)
+        if self.n_col:
+            self._collision_terms(grad, ab, ph_c, dgrad, g[3] + lam[3] / rho, rho)
         # position bounds on the free coefficients (diagonal)
         grad_free = grad[bspline.N_FIXED : -bspline.N_FIXED].reshape(-1) + rho * (ph_q[0] - ph_q[1])
         ab_free = self.band.free(ab)
         ab_free[0] += rho * (near[2][0] | near[2][1])
         return merit, L, g, grad_free, ab_free
+
+    def _collision_terms(self, grad, ab, ph_c, dgrad, shifted, rho):
+        """d_min - d rows (normalised by COL_SCALE): gradient, and the Gauss-Newton rows of those
+        within collision_near_m of d_min, like eq. (24)'s torque rows (d's gradient times the basis)."""
+        cb = self.colb
+        grad += cb.matrices[0].T @ ((-rho * ph_c / COL_SCALE)[:, None] * dgrad)
+        rows = np.flatnonzero(shifted > -self.cfg.collision_near_m / COL_SCALE)
+        if len(rows):
+            G = (dgrad[rows][:, None, :] * cb.b[rows][:, :, None]).reshape(len(rows), -1) * (np.sqrt(rho) / COL_SCALE)
+            iv, blk = bspline.grouped_products_compact(cb.span[rows], G, G)
+            self.band.add(ab, blk, "rasb", iv)
 
     def constraints(self, x, tau, v_coef):
         """G of eq. (11), normalised: each row <= 0 is feasible. (tau at the constraint samples, qd's
@@ -442,6 +539,7 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list, refinement:
     """Eq. (13)-(16): minimise the augmented Lagrangian in x, update the multipliers and sigma."""
     inner_total = 0
     converged = False
+    lam = solver.full_multipliers(lam)
     viol = np.inf
     mu = 1e-3
     psi_prev = np.inf
@@ -451,8 +549,8 @@ def _alm(solver: _Solver, x, lam, rho, cfg: Config, outer_log: list, refinement:
         inner_total += it
         _, L, g = solver.evaluate(x, lam, rho, False)
         psi = [np.maximum(gi, -li / rho) for gi, li in zip(g, lam, strict=True)]
-        psi_inf = max(float(np.abs(p).max()) for p in psi)
-        viol = max(float(gi.max()) for gi in g)
+        psi_inf = max(float(np.abs(p).max(initial=0.0)) for p in psi)
+        viol = max(float(gi.max(initial=-np.inf)) for gi in g)
         lam = tuple(np.maximum(0.0, li + rho * gi) for gi, li in zip(g, lam, strict=True))
         outer_log.append(
             {
@@ -520,32 +618,33 @@ def _static_over(problem: Problem, poses: np.ndarray) -> np.ndarray:
     return np.abs(g) / problem.limits.tau_max
 
 
-def _certify(problem: Problem, motion: Motion, rate_hz: float) -> dict:
-    try:
-        from bench.plancheck import check_plan  # the independent check (issue 4)
-    except ImportError:
-        check_plan = None
-    if check_plan is not None:
-        pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
-        res = {
-            "checker": "bench.plancheck.check_plan",
-            "max_torque_ratio": float(pc.max_torque_ratio),
-            "max_velocity_ratio": float(pc.max_velocity_ratio),
-            "max_position_violation_rad": float(pc.max_position_violation_rad),
-        }
-    else:
-        chk = dense_check(problem.model, problem.limits, motion.spline, motion.t_end, rate_hz)
-        res = {
-            "checker": "methods.alm.dense_check (bench.plancheck not available)",
-            "max_torque_ratio": float(chk.tau_ratio.max()),
-            "max_velocity_ratio": float(chk.qd_ratio.max()),
-            "max_position_violation_rad": float(chk.q_violation.max()),
-        }
-    res["passed"] = bool(
+def _certify(problem: Problem, motion: Motion, rate_hz: float, collision=None) -> dict:
+    """The independent 1 kHz plan check (bench.plancheck) of the limits and, with `collision`,
+    of self-collision (every pair at least 0 apart). `self_check` keeps the collision check's
+    penetrating samples for the refinement."""
+    from bench.plancheck import check_plan, sample_times
+
+    pc = check_plan(problem.model, problem.limits, motion, rate_hz=rate_hz)
+    res = {
+        "checker": "bench.plancheck.check_plan",
+        "max_torque_ratio": float(pc.max_torque_ratio),
+        "max_velocity_ratio": float(pc.max_velocity_ratio),
+        "max_position_violation_rad": float(pc.max_position_violation_rad),
+    }
+    res["limits_passed"] = bool(
         res["max_torque_ratio"] <= CERTIFY_TOL
         and res["max_velocity_ratio"] <= CERTIFY_TOL
         and res["max_position_violation_rad"] <= CERTIFY_Q_TOL
     )
+    res["passed"] = res["limits_passed"]
+    if collision is not None:
+        t = sample_times(motion, rate_hz)
+        sc = collision.check(motion.sample(t).q)
+        res["min_self_distance_m"] = sc.min_distance_m
+        res["min_self_distance_pair"] = sc.pair
+        res["self_collision_fraction"] = sc.colliding_fraction
+        res["passed"] = res["limits_passed"] and sc.min_distance_m >= 0.0
+        res["self_check"] = {"times": t[sc.penetrating[:, 0]], "pairs": sc.penetrating[:, 1]}
     return res
 
 
@@ -639,31 +738,111 @@ def _setup(problem: Problem, cfg: Config, q_clip: np.ndarray, frame_times: np.nd
     return solver, x, knots, t_end
 
 
+class _Axis(NamedTuple):
+    """One time axis (Algorithm 1, then the torque stretch) and the solver set up on it."""
+
+    retimed: object  # bench.retime result on q_c
+    lead_in: float
+    lead_out: float
+    frame_times: np.ndarray
+    torque_factor: np.ndarray
+    solver: _Solver
+    x: np.ndarray
+    knots: np.ndarray
+    t_end: float
+
+
+class _Refined(NamedTuple):
+    """The ALM solves and certification rounds on one axis."""
+
+    x: np.ndarray
+    lam: tuple
+    rho: float
+    spl: object
+    cert: dict
+    chk: DenseCheck | None
+    inner: int
+    outer_log: list
+    refinements: list
+
+
 def _solve(problem: Problem, config: Config) -> MethodResult:
     t0 = time.perf_counter()
     cfg = config
     _check_config(cfg)
-    lim = problem.limits
-    J = problem.n_joints
-    names = problem.joint_names
     log: dict = {"gradient": cfg.gradient}
 
     def fail(status, message, motion=None, iterations=0):
         log["timings_s"] = {"total": time.perf_counter() - t0}
         return MethodResult(status, motion, iterations, time.perf_counter() - t0, message, log)
 
-    # rest postures must lie within the bounds and be holdable at rest
+    why = _rest_infeasible(problem, cfg)
+    if why:
+        return fail("infeasible", why)
+    ref_static, static_joints = _static_reference(problem, log)
+    ax = _time_axis(problem, cfg)
+    t_setup = time.perf_counter() - t0
+    run = _refine(problem, cfg, ax)
+    t_solve = time.perf_counter() - t0 - t_setup
+    motion = _motion(problem, run.spl, ax.frame_times)  # the spline `cert` certified
+    log.update(_solve_log(problem, ax, run, motion))
+    log["timings_s"] = {
+        "setup": t_setup,
+        "solve": t_solve,
+        "certify": time.perf_counter() - t0 - t_setup - t_solve,
+        "total": time.perf_counter() - t0,
+    }
+    motion.meta.update({"solver": "alm", "time_stretch": log["time_stretch"]})
+    cert, iterations = run.cert, run.inner
+    if cert["passed"]:
+        msg = ""
+        if static_joints:
+            msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
+        return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
+    if cert["limits_passed"]:  # only the self-collision check failed
+        status, msg = (
+            "not_converged",
+            f"self-collision {cert['min_self_distance_pair']} at {cert['min_self_distance_m'] * 1000:.1f} mm "
+            f"after {len(run.outer_log)} ALM iterations",
+        )
+    else:
+        status, msg = _limit_failure(problem, cfg, ax, run, ref_static, static_joints)
+    if status == "infeasible":
+        return fail(status, msg, motion, iterations)
+    return MethodResult(status, motion, iterations, time.perf_counter() - t0, msg, log)
+
+
+def _rest_infeasible(problem: Problem, cfg: Config) -> str:
+    """Why the rest postures make the problem infeasible ('' if they do not): outside the bounds,
+    not holdable at rest, or self-colliding (the spline starts and ends there)."""
+    lim, names = problem.limits, problem.joint_names
     for label, q in (("start", problem.q_start), ("end", problem.q_end)):
         out = np.flatnonzero((q < lim.q_min - CERTIFY_Q_TOL) | (q > lim.q_max + CERTIFY_Q_TOL))
         if len(out):
-            return fail("infeasible", f"the {label} rest posture is outside the bounds of {names[out[0]]}")
+            return f"the {label} rest posture is outside the bounds of {names[out[0]]}"
     rest_static = _static_over(problem, np.stack([problem.q_start, problem.q_end]))
     if rest_static.max() > 1.0:
         j = int(np.argmax(rest_static.max(axis=0)))
-        return fail(
-            "infeasible",
-            f"holding the rest posture needs {rest_static[:, j].max():.2f} x the torque limit of {names[j]}",
-        )
+        return f"holding the rest posture needs {rest_static[:, j].max():.2f} x the torque limit of {names[j]}"
+    sc = _collision(problem, cfg)
+    if sc is not None:
+        for label, q in (("start", problem.q_start), ("end", problem.q_end)):
+            d = sc.distances(q).distance
+            if len(d) and d.min() < 0:
+                k = int(np.argmin(d))
+                return f"the {label} posture self-collides: {sc.pair_names[k]} {d[k] * 1000:.1f} mm"
+    return ""
+
+
+def _collision(problem: Problem, cfg: Config):
+    """The problem's self-collision model when the constraint is on, else None."""
+    sc = getattr(problem, "collision", None)
+    return sc if cfg.self_collision and sc is not None and sc.n_pairs else None
+
+
+def _static_reference(problem: Problem, log: dict) -> tuple[np.ndarray, list[str]]:
+    """Gravity torque ratios of the reference poses, and the joints no timing can hold there."""
+    lim, names = problem.limits, problem.joint_names
     ref_static = _static_over(problem, np.clip(problem.q_ref, lim.q_min, lim.q_max))
     static_joints = [names[j] for j in np.flatnonzero(ref_static.max(axis=0) > 1.0)]
     log["static_reference"] = {
@@ -671,10 +850,14 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         "joints_over_limit": static_joints,
         "frames_over_limit": int((ref_static.max(axis=1) > 1.0).sum()),
     }
+    return ref_static, static_joints
 
-    # 1. Algorithm 1
-    # (on q_c clipped to the bounds: the robot cannot follow the part outside them anyway, and a
-    # jump into or out of an unreachable range is no speed the robot has to meet)
+
+def _time_axis(problem: Problem, cfg: Config) -> _Axis:
+    """1. Algorithm 1 (on q_c clipped to the bounds: the robot cannot follow the part outside them
+    anyway, and a jump into or out of an unreachable range is no speed the robot has to meet), the
+    lead-in/out, then the torque stretch; the solver and its initial guess on that axis."""
+    lim = problem.limits
     q_clip = np.clip(problem.q_ref, lim.q_min, lim.q_max)
     rt = retime(q_clip, problem.fps, lim.qd_max, cfg.retime_safety)
     if cfg.lead_s is None:
@@ -699,19 +882,21 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         if torque_factor.max() > 1.0:
             frame_times = new_times
             solver, x, knots, t_end = _setup(problem, cfg, q_clip, frame_times, lead_out)
-    t_setup = time.perf_counter() - t0
+    solver.screen_collisions(x)
+    return _Axis(rt, lead_in, lead_out, frame_times, torque_factor, solver, x, knots, t_end)
 
-    # 3-6. ALM, then certification with refinement
-    def zeros_lam():
-        nc = len(solver.cons.times)
-        return (np.zeros((2, nc, J)), np.zeros((2, solver.nc - 1, J)), np.zeros((2, len(x))))
 
-    lam = zeros_lam()
+def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
+    """3-6. ALM, then certification: torque peaks and self-collisions the 1 kHz check finds
+    between the constraint samples become new rows and the solve resumes warm-started."""
+    solver, x, knots, J = ax.solver, ax.x, ax.knots, problem.n_joints
+    lim = problem.limits
+    nc = len(solver.cons.times)
+    lam = (np.zeros((2, nc, J)), np.zeros((2, solver.nc - 1, J)), np.zeros((2, len(x))), np.zeros(solver.n_col))
     rho = cfg.sigma0
     outer_log: list = []
     refinements: list = []
     inner_total = 0
-    outcome = None
     for ref in range(cfg.max_refinements + 1):
         outcome = _alm(solver, x, lam, rho, cfg, outer_log, ref)
         x, lam, rho = outcome.x, outcome.lam, outcome.rho
@@ -723,106 +908,106 @@ def _solve(problem: Problem, config: Config) -> MethodResult:
         # the independent 1 kHz check first (one pass when it passes, as in most rounds that end
         # the loop); only when it sees a torque over the limit does the solver's own dense pass
         # look for where (every violating peak, not just the worst)
-        cert = _certify(problem, _motion(problem, spl, frame_times), cfg.check_rate_hz)
-        worst_t, worst_v = cert["max_torque_ratio"], cert["max_velocity_ratio"]
-        new_times = np.array([])
+        cert = _certify(problem, _motion(problem, spl, ax.frame_times), cfg.check_rate_hz, _collision(problem, cfg))
+        more = ref < cfg.max_refinements and outcome.converged
         chk = None
-        if outcome.converged and worst_t > 1.0 and ref < cfg.max_refinements:
-            chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
-            new_times = _violating_times(chk, 1.0)
-        if len(new_times):
-            # the peak itself and its knot interval densified (8 samples): one round per region
-            # rather than a new peak next to the old one each round
-            h = knots[bspline.DEGREE + 1] - knots[bspline.DEGREE]
-            m0 = np.floor(new_times / h)
-            dense = (np.unique(m0)[:, None] + np.linspace(0, 1, 9)[None, :-1]).ravel() * h
-            new_times = np.unique(np.concatenate([new_times, dense[(dense > 0) & (dense < t_end)]]))
+        new_times = np.array([])
+        if more and cert["max_torque_ratio"] > 1.0:
+            chk = dense_check(problem.model, lim, spl, ax.t_end, cfg.check_rate_hz)
+            new_times = _densified(_violating_times(chk, 1.0), knots, ax.t_end)
+        self_check = cert.pop("self_check", None)  # arrays: not for the log
+        new_rows = solver.collision_rows_for(x, self_check) if more else 0
         refinements.append(
             {
                 "constraint_samples": len(solver.cons.times),
-                "dense_torque_ratio": worst_t,
-                "dense_velocity_ratio": worst_v,
+                "collision_rows": solver.n_col,
+                "dense_torque_ratio": cert["max_torque_ratio"],
+                "dense_velocity_ratio": cert["max_velocity_ratio"],
+                "min_self_distance_m": cert.get("min_self_distance_m", float("nan")),
                 "converged": outcome.converged,
                 "violating_peaks": len(new_times),
+                "new_collision_rows": new_rows,
             }
         )
-        if not outcome.converged or len(new_times) == 0 or ref == cfg.max_refinements:
+        if not more or (len(new_times) == 0 and new_rows == 0):
             break
-        # warm start: keep the multipliers of the old samples, zeros for the new ones
+        lam = _warm_start(solver, lam, new_times, new_rows)
+        rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
+    return _Refined(x, lam, rho, spl, cert, chk, inner_total, outer_log, refinements)
+
+
+def _densified(new_times: np.ndarray, knots: np.ndarray, t_end: float) -> np.ndarray:
+    """The peaks and their knot intervals densified (8 samples): one round per region rather than
+    a new peak next to the old one each round."""
+    if not len(new_times):
+        return new_times
+    h = knots[bspline.DEGREE + 1] - knots[bspline.DEGREE]
+    m0 = np.floor(new_times / h)
+    dense = (np.unique(m0)[:, None] + np.linspace(0, 1, 9)[None, :-1]).ravel() * h
+    return np.unique(np.concatenate([new_times, dense[(dense > 0) & (dense < t_end)]]))
+
+
+def _warm_start(solver: _Solver, lam: tuple, new_times: np.ndarray, new_rows: int) -> tuple:
+    """Multipliers after new rows: the old samples' kept, zeros for the new ones (collision rows
+    were appended by the solver, which keeps their multipliers in its own order)."""
+    lam_t = lam[0]
+    if len(new_times):
         old = solver.cons.times
         merged = np.concatenate([old, new_times])
         order = np.argsort(merged, kind="stable")
         solver.set_constraint_times(merged)
-        rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
-        lam = (
-            _extend(lam[0], order, len(old)),
-            lam[1],
-            lam[2],
-        )
-    t_solve = time.perf_counter() - t0 - t_setup
+        lam_t = _extend(lam[0], order, len(old))
+    lam_c = np.zeros(solver.n_col)
+    lam_c[solver.col_old_index] = lam[3][solver.col_old_source]
+    return (lam_t, lam[1], lam[2], lam_c)
 
-    motion = _motion(problem, spl, frame_times)  # the spline `cert` certified
-    _, L, _ = solver.evaluate(x, lam, rho, False)
-    log.update(
-        {
-            "retimed_times": rt.times.tolist(),
-            "frame_times": frame_times.tolist(),
-            "algorithm1_stretch": rt.time_stretch,
-            "algorithm1_worst_joint": names[rt.worst_joint] if rt.worst_joint >= 0 else None,
-            "torque_stretch_max": float(torque_factor.max()),
-            "torque_stretched_intervals": int((torque_factor > 1.0).sum()),
-            "lead_in_s": lead_in,
-            "lead_out_s": lead_out,
-            "time_stretch": motion.duration_s / problem.duration_s,
-            "knots": len(knots),
-            "coefficients": solver.nc * J,
-            "free_coefficients": len(x),
-            "frame_samples": problem.n_frames,
-            "constraint_samples": len(solver.cons.times),
-            "outer": outer_log,
-            "refinements": refinements,
-            "certification": cert,
-            "objective": float(L),
-            "inner_iterations": inner_total,
-            "pinocchio_calls": dict(solver.stats),
-            "timings_s": {
-                "setup": t_setup,
-                "solve": t_solve,
-                "certify": time.perf_counter() - t0 - t_setup - t_solve,
-                "total": time.perf_counter() - t0,
-            },
-        }
-    )
-    motion.meta.update({"solver": "alm", "time_stretch": log["time_stretch"]})
-    iterations = inner_total
-    if cert["passed"]:
-        msg = ""
-        if static_joints:
-            msg = f"reference poses need more static torque than {', '.join(static_joints)} have: the motion deviates"
-        return MethodResult("ok", motion, iterations, time.perf_counter() - t0, msg, log)
-    # why not: a limit no timing can meet (static torque), or a solve that stopped early
-    if chk is None:
-        chk = dense_check(problem.model, lim, spl, t_end, cfg.check_rate_hz)
+
+def _solve_log(problem: Problem, ax: _Axis, run: _Refined, motion: Motion) -> dict:
+    solver, rt, names = ax.solver, ax.retimed, problem.joint_names
+    motion_s = motion.duration_s
+    _, L, _ = solver.evaluate(run.x, run.lam, run.rho, False)
+    return {
+        "retimed_times": rt.times.tolist(),
+        "frame_times": ax.frame_times.tolist(),
+        "algorithm1_stretch": rt.time_stretch,
+        "algorithm1_worst_joint": names[rt.worst_joint] if rt.worst_joint >= 0 else None,
+        "torque_stretch_max": float(ax.torque_factor.max()),
+        "torque_stretched_intervals": int((ax.torque_factor > 1.0).sum()),
+        "lead_in_s": ax.lead_in,
+        "lead_out_s": ax.lead_out,
+        "time_stretch": motion_s / problem.duration_s,
+        "knots": len(ax.knots),
+        "coefficients": solver.nc * problem.n_joints,
+        "free_coefficients": len(run.x),
+        "frame_samples": problem.n_frames,
+        "constraint_samples": len(solver.cons.times),
+        "collision_rows": solver.n_col,
+        "outer": run.outer_log,
+        "refinements": run.refinements,
+        "certification": run.cert,
+        "objective": float(L),
+        "inner_iterations": run.inner,
+        "pinocchio_calls": dict(solver.stats),
+    }
+
+
+def _limit_failure(problem, cfg: Config, ax: _Axis, run: _Refined, ref_static, static_joints) -> tuple[str, str]:
+    """Why not (status, message): a limit no timing can meet (static torque), or a solve that
+    stopped early."""
+    lim, names = problem.limits, problem.joint_names
+    chk = run.chk if run.chk is not None else dense_check(problem.model, lim, run.spl, ax.t_end, cfg.check_rate_hz)
     joint = int(np.argmax(np.maximum(chk.tau_ratio.max(axis=0), chk.qd_ratio.max(axis=0))))
-    sol_static = _static_over(problem, spl(chk.times[::10]))
+    sol_static = _static_over(problem, run.spl(chk.times[::10]))
     if sol_static.max() > 1.0 or names[joint] in static_joints:
         j = int(np.argmax(sol_static.max(axis=0))) if sol_static.max() > 1.0 else joint
         over = max(float(sol_static[:, j].max()), float(ref_static[:, j].max()))
-        return fail(
-            "infeasible",
-            f"holding the poses needs {over:.2f} x the static torque limit of {names[j]}",
-            motion,
-            iterations,
-        )
+        return "infeasible", f"holding the poses needs {over:.2f} x the static torque limit of {names[j]}"
+    cert = run.cert
     worst = "torque" if cert["max_torque_ratio"] > cert["max_velocity_ratio"] else "velocity"
-    return MethodResult(
+    return (
         "not_converged",
-        motion,
-        iterations,
-        time.perf_counter() - t0,
         f"{worst} limit of {names[joint]} not met (torque x{cert['max_torque_ratio']:.3f}, "
-        f"velocity x{cert['max_velocity_ratio']:.3f}) after {len(outer_log)} ALM iterations",
-        log,
+        f"velocity x{cert['max_velocity_ratio']:.3f}) after {len(run.outer_log)} ALM iterations",
     )
 
 

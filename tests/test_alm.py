@@ -221,7 +221,8 @@ def test_analytic_gradient_equals_finite_differences():
     s, x, lam = _solver(p, cfg, rng)
     rho = 30.0
     merit, _, g, grad, _ = s.evaluate(x, lam, rho, True)
-    assert all(((gi + li / rho) > 0).sum() > 0 for gi, li in zip(g, lam, strict=True))  # every family active
+    # every family active (the fourth, self-collision, has no rows: the pendulum has no geometry)
+    assert all(((gi + li / rho) > 0).sum() > 0 for gi, li in zip(g[:3], lam, strict=True)) and g[3].size == 0
     h = 1e-6
     idx = rng.choice(len(x), 30, replace=False)
     fd = []

@@ -15,7 +15,13 @@ import numpy as np
 from bench.commands import emit, to_jsonable
 from bench.importers import load_motion_file
 
-PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
+PLAN_KEYS = (
+    "max_torque_ratio",
+    "max_velocity_ratio",
+    "max_position_violation_rad",
+    "min_self_distance_m",
+    "self_collision_fraction",
+)
 JUDGED = "qd and qdd are the interpolation's derivatives, tau = RNEA(q, qd, qdd) on the fixed-base upper body"
 
 
@@ -27,9 +33,10 @@ def check_file(file: Path, robot: str | None = None, format: str = "auto", fps: 
     imported = load_motion_file(file, format=format, robot=robot, fps=fps)
     from bench.plancheck import check_plan
     from bench.robots import load_robot
+    from bench.selfcollision import for_robot
 
     rob = load_robot(imported.robot)
-    plan = check_plan(rob.upper_model, rob.limits, imported.motion)
+    plan = check_plan(rob.upper_model, rob.limits, imported.motion, collision=for_robot(rob))
     out = imported.describe()
     out["judged"] = JUDGED
     out["plan"] = plan_block(plan)

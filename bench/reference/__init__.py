@@ -33,6 +33,9 @@ from bench.problem import KEYPOINTS, Problem
 from bench.reference.anatomy import anatomical_frames
 from bench.reference.joints import JointSolution, chain_tasks, effective_parent, solve_joints
 from bench.reference.spec import RetargetSpec, parse_retarget
+from bench.selfcollision import for_robot
+
+SEPARATION_M = 0.01  # start and end postures keep every pair this far apart (alm's default d_min)
 
 if TYPE_CHECKING:
     from bench.robots import Robot
@@ -136,6 +139,9 @@ def build_problem(
     solver = FrameSolver(robot.upper_model, frames, limits.q_min, limits.q_max, sigma)
     q_start = solver.solve(q_ref[0], P_ref[0], q_ref[0], max_iterations=50).q
     q_end = solver.solve(q_ref[-1], P_ref[-1], q_ref[-1], max_iterations=50).q
+    # the robot starts and ends at rest: out of self-collision (bench.selfcollision, issue 16)
+    collision = for_robot(robot)
+    q_start, q_end = (collision.separate(q, SEPARATION_M, limits.q_min, limits.q_max) for q in (q_start, q_end))
     return Problem(
         robot=robot.name,
         clip=human.name,
@@ -149,4 +155,5 @@ def build_problem(
         sigma=float(sigma),
         q_start=q_start,
         q_end=q_end,
+        collision=collision,
     )

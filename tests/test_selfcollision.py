@@ -1,0 +1,156 @@
+"""Self-collision: signed distances and their gradients, the pair list both judges share, the
+plan check's figures, and alm's constraint on a two-link arm built to hit an obstacle."""
+
+from __future__ import annotations
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from bench import selfcollision as sc
+from bench.plancheck import check_plan
+from bench.robots import load_robot
+from bench.robots.mjcf import body_distance
+from methods import alm
+from tests.test_alm import pendulum_problem
+
+
+@pytest.fixture(scope="module")
+def g1():
+    robot = load_robot("g1")
+    return robot, sc.for_robot(robot)
+
+
+def _near_posture(robot, rng):
+    """The rest posture with the arms swung in towards the body and the thighs."""
+    q = robot.upper_rest_q.copy()
+    names = list(robot.upper_joint_names)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        q[names.index(f"{side}_shoulder_roll_joint")] = sign * -0.05
+        q[names.index(f"{side}_elbow_joint")] = 0.3
+        q[names.index(f"{side}_shoulder_pitch_joint")] = 0.1
+    return q + 0.05 * rng.standard_normal(len(q))
+
+
+def test_distance_gradient_matches_finite_differences(g1):
+    """Witness points x frame Jacobians against central differences of the signed distance, on the
+    G1's convex hulls: pairs apart (GJK) and penetrating (EPA)."""
+    robot, col = g1
+    rng = np.random.default_rng(1)
+    q = _near_posture(robot, rng)
+    d = col.distances(q).distance
+    pairs = np.argsort(d)[:8]
+    assert d[pairs[0]] < 0 < d[pairs[-1]]  # both kinds in the set
+    res = col.distances(q, pairs, gradient=True)
+    h = 1e-6
+    fd = np.empty_like(res.gradient)
+    for j in range(len(q)):
+        e = np.zeros_like(q)
+        e[j] = h
+        fd[:, j] = (col.distances(q + e, pairs).distance - col.distances(q - e, pairs).distance) / (2 * h)
+    scale = np.abs(fd).max(axis=1, keepdims=True)
+    assert np.all(scale > 1e-3)  # the upper body moves every pair
+    assert np.abs(res.gradient - fd).max() <= 2e-3 * scale.max()
+    assert np.all(np.abs(res.gradient - fd) <= 1e-4 + 2e-3 * scale)
+
+
+def test_pair_list_agrees_with_mujoco(g1):
+    """Pinocchio's geometry pairs, by body, are exactly MuJoCo's colliding body pairs; and where a
+    pair comes close, both compute the same distance (both collide convex hulls)."""
+    robot, col = g1
+    pin_pairs = {tuple(sorted((col.body[a], col.body[b]))) for a in range(len(col.body)) for b in range(a)}
+    pin_pairs = {p for p in pin_pairs if p[0] != p[1]} & col.all_pairs
+    assert pin_pairs == sc.mujoco_pairs(robot) == col.all_pairs
+    excluded = {tuple(sorted(p)) for p in robot.spec.mujoco.exclude_unreachable + robot.spec.mujoco.exclude_held}
+    assert excluded and not excluded & col.all_pairs  # the TOML's exclusions are out of both
+    moving = {col.pair_names[k] for k in range(col.n_pairs)}
+    assert "left_hip_roll_link|left_wrist_yaw_link" in moving and "pelvis|right_wrist_yaw_link" in moving
+    # distances: pinocchio (least over the pair's geometries) against mj_geomDistance
+    import mujoco
+
+    q = _near_posture(robot, np.random.default_rng(2))
+    d = col.distances(q).distance
+    model = robot.mj_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = robot.mj.standing_qpos
+    for j, v in zip(robot.upper_joint_names, q, strict=True):
+        data.qpos[robot.mj.qpos_adr[j]] = v
+    mujoco.mj_kinematics(model, data)
+    by_body: dict[str, float] = {}
+    for k, name in enumerate(col.pair_names):
+        by_body[name] = min(by_body.get(name, np.inf), d[k])
+    close = [n for n, v in by_body.items() if v < 0.02]
+    assert len(close) >= 3
+    for name in close:
+        a, b = (model.body(x).id for x in name.split("|"))
+        assert body_distance(model, data, a, b) == pytest.approx(by_body[name], abs=1.5e-3), name
+
+
+def test_check_is_the_brute_force_answer(g1):
+    """The bounded walk finds the same least distance and penetrating share as every pair at every
+    sample, with far fewer exact distances."""
+    robot, col = g1
+    t = np.linspace(0.0, 1.0, 400)
+    q0, q1 = robot.upper_rest_q, _near_posture(robot, np.random.default_rng(3))
+    q = q0 + (q1 - q0) * (0.5 - 0.5 * np.cos(2 * np.pi * t))[:, None]
+    brute = np.array([col.distances(x).distance for x in q])
+    got = col.check(q)
+    assert got.min_distance_m == pytest.approx(brute.min(), abs=2e-4)
+    assert got.colliding_fraction == pytest.approx(np.mean(brute.min(axis=1) < 0), abs=1e-9)
+    assert 0 < got.colliding_fraction < 1 and got.narrow_calls < 0.25 * brute.size
+    assert got.pair == col.pair_names[int(np.argmin(brute.min(axis=0)))]
+
+
+def test_start_postures_are_separated(g1):
+    """`separate` moves a colliding posture out to the clearance, within the joint bounds."""
+    robot, col = g1
+    q = _near_posture(robot, np.random.default_rng(1))
+    assert col.distances(q).distance.min() < 0
+    lim = robot.limits
+    out = col.separate(q, 0.01, lim.q_min, lim.q_max)
+    d = col.distances(out).distance
+    assert np.all(d >= col.clearance(0.01) - 1e-4)
+    assert np.all((out >= lim.q_min) & (out <= lim.q_max)) and np.abs(out - q).max() < 0.5
+
+
+# --- a two-link arm swung through an obstacle --------------------------------------------------
+def _arm_problem():
+    """Two links (0.5 m each, hanging along -z, hinges about y); a 5 cm ball on the tip; a 10 cm
+    ball fixed to the base on the tip's arc at q0 = 0.6 rad. The reference swings q0 to 1.2 rad
+    and back with the elbow straight: the tip goes through the ball."""
+    fps = 50.0
+    r = np.arange(int(1.5 * fps)) / (1.5 * fps)
+    swing = 1.2 * (10 * r**3 - 15 * r**4 + 6 * r**5)
+    q0 = np.concatenate([swing, swing[::-1]])
+    q_ref = np.stack([q0, np.zeros_like(q0)], axis=1)
+    p = pendulum_problem(q_ref, fps, tau_max=300.0, qd_max=6.0, n_links=2, q_bounds=(-2.5, 2.5))
+    model = p.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.array([0.6, 0.0]))
+    obstacle = data.oMf[model.getFrameId("tip")].translation.copy()
+    gm = pin.GeometryModel()
+    gm.addGeometryObject(pin.GeometryObject("ball", 0, pin.SE3(np.eye(3), obstacle), coal.Sphere(0.10)))
+    tip = pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.5]))
+    gm.addGeometryObject(pin.GeometryObject("tip", model.getJointId("j1"), tip, coal.Sphere(0.05)))
+    col = sc.SelfCollision(model, gm, ["base", "l1"], {("base", "l1")}, rest=np.zeros(2))
+    return p, col
+
+
+def test_alm_constraint_avoids_the_obstacle():
+    """Unconstrained, the plan drives the tip 15 cm into the ball; with the constraint it keeps
+    d_min from it (checked at 1 kHz), the run is `ok`, and the tip still swings past the ball."""
+    import dataclasses
+
+    p, col = _arm_problem()
+    free = alm.retarget(p, alm.Config(knot_dt=0.08))
+    assert check_plan(p.model, p.limits, free.motion, collision=col).min_self_distance_m < -0.1
+    p = dataclasses.replace(p, collision=col)
+    res = alm.retarget(p, alm.Config(knot_dt=0.08))
+    assert res.status == "ok", res.message
+    plan = check_plan(p.model, p.limits, res.motion, collision=col)
+    assert plan.min_self_distance_m >= 0.0 and plan.self_collision_fraction == 0.0
+    assert plan.min_self_distance_m == pytest.approx(0.01, abs=3e-3)  # at the bound, not far off
+    q = res.motion.sample(np.linspace(res.motion.t_start, res.motion.t_end, 400)).q
+    assert q[:, 0].max() > 1.0 and np.abs(q[:, 1]).max() > 0.2  # past the ball, the elbow bent
+    assert res.log["collision_rows"] > 0 and res.log["certification"]["min_self_distance_m"] >= 0.0
