@@ -87,8 +87,13 @@ class SelfCollision:
         self.geometry_data = pin.GeometryData(gm)
         for req in self.geometry_data.distanceRequests:
             req.enable_signed_distance = True
+            # coal's defaults (1e-6) leave micrometre noise: too coarse for a gradient check
+            req.gjk_tolerance = req.epa_tolerance = 1e-9
         self.pair_names = tuple("|".join(sorted((body[a], body[b]))) for a, b in self.pairs)
         self.sphere_center, self.sphere_radius = _bounding_spheres(gm)
+        self.sphere_local = [
+            go.placement.actInv(c) for go, c in zip(gm.geometryObjects, self.sphere_center, strict=True)
+        ]
         self.rest_distance = self.distances(np.asarray(rest, float)).distance  # [P] at the rest posture
 
     @property
@@ -131,11 +136,16 @@ class SelfCollision:
                 pin.updateGeometryPlacements(m, d, gm, gd)
                 last = q[r]
             res = pin.computeDistance(gm, gd, int(k))
+            a, b = self.pairs[k]
             dist[r] = res.min_distance
+            p1, p2 = res.getNearestPoint1(), res.getNearestPoint2()
+            if not (abs(dist[r]) < 10.0 and np.isfinite(p1).all() and np.isfinite(p2).all()):
+                # EPA gave up (coal returns -DBL_MAX): the bounding spheres' distance instead
+                p1, p2 = gd.oMg[int(a)].act(self.sphere_local[a]), gd.oMg[int(b)].act(self.sphere_local[b])
+                dist[r] = np.linalg.norm(p2 - p1) - self.sphere_radius[a] - self.sphere_radius[b]
+                res = None
             if gradient:
-                p1, p2 = res.getNearestPoint1(), res.getNearestPoint2()
                 n = _unit_normal(res, p1, p2)
-                a, b = self.pairs[k]
                 grad[r] = n @ (self._point_jacobian(self.joint[b], p2) - self._point_jacobian(self.joint[a], p1))
         return dist, grad
 
@@ -161,6 +171,18 @@ class SelfCollision:
             dq = G.T @ np.linalg.solve(G @ G.T + 1e-6 * np.eye(len(bad)), target[bad] - res.distance)
             q = np.clip(q + np.clip(dq, -0.1, 0.1), lo, hi)
         return q
+
+    def row_bounds(self, q: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """[R] bounding-sphere lower bound of pair pairs[r]'s distance at q[r] (batched)."""
+        R, p = joint_placements(self.model, q)
+        rows = np.arange(len(q))
+        out = 0.0
+        for side in (0, 1):
+            g = self.pairs[pairs, side]
+            j = self.joint[g]
+            c = p[rows, j] + np.einsum("rij,rj->ri", R[rows, j], self.sphere_center[g])
+            out = c if side == 0 else np.linalg.norm(out - c, axis=1)
+        return out - self.sphere_radius[self.pairs[pairs, 0]] - self.sphere_radius[self.pairs[pairs, 1]]
 
     def screen(self, q: np.ndarray, below: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(row, pair, distance) of every row of q [T, nq] and pair closer than `below` (spheres
@@ -342,9 +364,9 @@ def joint_placements(model: pin.Model, q: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _unit_normal(res, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
     """The unit normal from body 1 to body 2 (coal's, or the witness direction if it has none)."""
-    n = np.asarray(res.normal, float)
+    n = np.asarray(res.normal, float) if res is not None else np.zeros(3)
     norm = np.linalg.norm(n)
-    if norm > 1e-9:
+    if norm > 1e-9 and np.isfinite(norm):
         return n / norm
     diff = p2 - p1
     return diff / max(np.linalg.norm(diff), 1e-12)

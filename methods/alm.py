@@ -78,7 +78,8 @@ class Config:
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
     self_collision: bool = True  # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision)
     d_min_m: float = 0.01  # least distance the solver keeps between two bodies
-    collision_screen_m: float = 0.02  # pairs within d_min + this at a constraint sample get a row
+    collision_screen_m: float = 0.02  # pairs within d_min + this at a collision-grid sample get rows
+    collision_window_s: float = 0.2  # ... at the grid samples this close in time
     collision_near_m: float = 0.005  # collision rows this close to d_min join the GN model
 
 
@@ -204,6 +205,7 @@ class _Solver:
         self.ab_metric = self.band.free(ab_t)
         self.set_constraint_times(cons_times)
         self.collision = _collision(problem, cfg)
+        self.col_q = None
         self.clearance = self.collision.clearance(cfg.d_min_m) if self.collision is not None else np.zeros(0)
         self._set_collision_rows(np.zeros(0), np.zeros(0, int))
         self.col_old_index = self.col_old_source = np.zeros(0, int)
@@ -226,6 +228,12 @@ class _Solver:
         order = np.lexsort((pairs, times))  # by time: rows of one instant share the kinematics
         self.col_t, self.col_pair = np.asarray(times, float)[order], np.asarray(pairs, int)[order]
         self.colb = bspline.basis(self.knots, self.col_t) if len(self.col_t) else None
+        self.col_q = self.col_d = None  # the last exact distances (reset with the rows)
+        if self.collision is not None and len(self.col_t):
+            # per pair, how far its two bodies move per radian of each joint (an upper bound)
+            lev = self.collision.levers()  # [nv, G]
+            uniq, self.col_lever_row = np.unique(self.col_pair, return_inverse=True)
+            self.col_levers = (lev[:, self.collision.pairs[uniq, 0]] + lev[:, self.collision.pairs[uniq, 1]]).T
         return order
 
     @property
@@ -253,36 +261,63 @@ class _Solver:
         self.col_old_index = pos[:n_old]
         return len(new)
 
-    def screen_collisions(self, x) -> int:
-        """Rows for the (constraint sample, pair)s within d_min + collision_screen_m at x."""
+    def screen_collisions(self, x, extra_times=(), extra_pairs=()) -> int:
+        """Rows for the pairs that come within d_min + collision_screen_m at a sample of the
+        collision grid (one per knot interval), over a window of collision_window_s around those
+        samples (where a pair passes through another body moves in time as the solve goes); plus
+        rows at `extra_times` for `extra_pairs`. The number of new rows."""
         if self.collision is None:
             return 0
-        q = bspline.evaluate(self.cons, self.coefs(x))
-        rows, pairs, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
-        return self._add_collision_rows(self.cons.times[rows], pairs)
+        if not hasattr(self, "col_grid"):
+            h = self.knots[bspline.DEGREE + 1] - self.knots[bspline.DEGREE]
+            self.col_grid = np.arange(0.5 * h, self.knots[-1] - bspline.DEGREE * h, h)
+        q = bspline.evaluate(bspline.basis(self.knots, self.col_grid), self.coefs(x))
+        rows, close, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
+        times, pairs = [np.asarray(extra_times, float)], [np.asarray(extra_pairs, int)]
+        w = self.cfg.collision_window_s
+        for k in np.unique(close):
+            t = self.col_grid[rows[close == k]]
+            near = (np.abs(self.col_grid[:, None] - t[None, :]) <= w + 1e-9).any(axis=1)
+            times.append(self.col_grid[near])
+            pairs.append(np.full(int(near.sum()), k))
+        return self._add_collision_rows(np.concatenate(times), np.concatenate(pairs))
 
     def collision_rows_for(self, x, self_check) -> int:
         """After a certification: rows where the 1 kHz check found penetrations (on a 5 ms grid)
-        and the constraint samples' pairs that came close; the number of new rows."""
+        and for the pairs that came close; the number of new rows."""
         if self.collision is None:
             return 0
-        times, pairs = [], []
-        q = bspline.evaluate(self.cons, self.coefs(x))
-        rows, close, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
-        times.append(self.cons.times[rows])
-        pairs.append(close)
-        if self_check is not None and len(self_check["times"]):
-            times.append(np.round(np.asarray(self_check["times"]) / 0.005) * 0.005)
-            pairs.append(np.asarray(self_check["pairs"], int))
-        return self._add_collision_rows(np.concatenate(times), np.concatenate(pairs))
+        if self_check is None or not len(self_check["times"]):
+            return self.screen_collisions(x)
+        t = np.round(np.asarray(self_check["times"]) / 0.005) * 0.005
+        return self.screen_collisions(x, t, self_check["pairs"])
 
-    def collision_distances(self, C, need_grad: bool):
-        """Signed distance [R] of each collision row and its gradient wrt q at the row [R, J]."""
+    def collision_distances(self, C, lam_c, need_grad: bool):
+        """Signed distance [R] of each collision row and its gradient wrt q at the row [R, J].
+        Rows whose bounding spheres are farther than collision_near_m past their clearance and
+        whose multiplier is 0 add nothing to the merit: the sphere bound stands in for d there."""
         if self.n_col == 0:
             return np.zeros(0), (np.zeros((0, self.J)) if need_grad else None)
         q = bspline.evaluate(self.colb, C)
-        self.stats["collision_distances"] += self.n_col
-        return self.collision.row_distances(q, self.col_pair, need_grad)
+        # a lower bound of each row's distance: the last exact one less how far the pair can have
+        # moved since (the joints' changes times their levers), or the bounding spheres
+        moved = np.abs(q - self.col_q) @ self.col_levers.T if self.col_q is not None else np.inf
+        lower = self.col_d - moved[np.arange(self.n_col), self.col_lever_row] if self.col_q is not None else None
+        dist = self.collision.row_bounds(q, self.col_pair)
+        if lower is not None:
+            dist = np.maximum(dist, lower)
+        exact = np.flatnonzero((dist < self.clearance[self.col_pair] + self.cfg.collision_near_m) | (lam_c > 0))
+        grad = np.zeros((self.n_col, self.J)) if need_grad else None
+        self.stats["collision_distances"] += len(exact)
+        d, g = self.collision.row_distances(q[exact], self.col_pair[exact], need_grad)
+        dist[exact] = d
+        if self.col_q is None:
+            self.col_q, self.col_d = q.copy(), dist.copy()
+        else:
+            self.col_q[exact], self.col_d[exact] = q[exact], d
+        if need_grad:
+            grad[exact] = g
+        return dist, grad
 
     # --- evaluation -------------------------------------------------------------------------
     def coefs(self, x):
@@ -381,8 +416,8 @@ class _Solver:
         qs, vs, as_ = (bspline.evaluate(c, C, nu) for nu in range(3))
         tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
         self.stats["rnea"] += len(qs)
-        dist, dgrad = self.collision_distances(C, need_grad)
         lam = self.full_multipliers(lam)
+        dist, dgrad = self.collision_distances(C, lam[3], need_grad)
         g = (
             *self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0)),
             (self.clearance[self.col_pair] - dist) / COL_SCALE,

@@ -1,0 +1,98 @@
+"""Self-collision figures of issue 16 on a few clips: kinematic vs alm without and with the
+constraint d_ij >= d_min (plan check at 1 kHz, MuJoCo replay), fidelity and solve time.
+
+    MIMICBENCH_CLIPS=../shared/clips python benchmarks/selfcollision_table.py \
+        --clips cmu_02_05,cmu_02_10 --robots talos,g1 [--no-replay]
+
+One row per clip x robot x variant: status, plan min_self_distance_m (pair), self_collision_fraction,
+joint RMSE (time-normalised, the plan check's fidelity), solve time, the plan check's own time
+(ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
+penetration. Ratios alm+constraint / alm are printed under the table. Run it on an idle machine
+for timings you quote (the machine this was written on was shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.clips import find_clips, load_clip  # noqa: E402
+from bench.plancheck import check_plan, fidelity  # noqa: E402
+from bench.reference import build_problem  # noqa: E402
+from bench.robots import load_robot  # noqa: E402
+from methods import get, make_config  # noqa: E402
+
+VARIANTS = (("kinematic", "kinematic", []), ("alm", "alm", ["self_collision=false"]), ("alm+sc", "alm", []))
+
+
+def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> dict:
+    m = get(method)
+    t0 = time.perf_counter()
+    res = m.retarget(problem, make_config(m, overrides))
+    solve = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    plan = check_plan(problem.model, problem.limits, res.motion, collision=problem.collision)
+    check_ms = (time.perf_counter() - t1) * 1000 / res.motion.duration_s
+    row = {
+        "status": res.status,
+        "min_d_mm": plan.min_self_distance_m * 1000,
+        "pair": plan.min_self_distance_pair,
+        "frac": plan.self_collision_fraction,
+        "rmse": fidelity(problem, res.motion).joint_rmse_rad,
+        "solve_s": solve,
+        "check_ms_per_s": check_ms,
+    }
+    if replay:
+        from bench.replay import replay as run_replay
+
+        sim = run_replay(robot, res.motion).metrics
+        row["contact_steps_gt1mm"] = sim.get("self_contact_steps_over_1mm")
+        row["pen_max_mm"] = 1000 * sim.get("self_penetration_max_m", float("nan"))
+        row["fell"] = sim.get("fell")
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clips", default="cmu_02_05,cmu_02_10,cmu_09_12")
+    ap.add_argument("--robots", default="talos,g1")
+    ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
+    ap.add_argument("--no-replay", action="store_true")
+    args = ap.parse_args()
+    dirs = [d for d in os.environ.get("MIMICBENCH_CLIPS", "").split(os.pathsep) if d]
+    clips = [c for c in find_clips(dirs) if any(c.name.startswith(p) for p in args.clips.split(","))]
+    variants = [v for v in VARIANTS if v[0] in args.variants.split(",")]
+    rows = []
+    for clip in clips:
+        human = load_clip(clip)
+        for rname in args.robots.split(","):
+            robot = load_robot(rname)
+            problem = build_problem(human, robot)
+            for label, method, overrides in variants:
+                row = {"clip": human.name[:28], "robot": rname, "variant": label}
+                row.update(run_one(problem, robot, method, overrides, not args.no_replay))
+                rows.append(row)
+                print(" | ".join(_fmt(v) for v in row.values()), flush=True)
+    _ratios(rows)
+
+
+def _fmt(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _ratios(rows: list[dict]) -> None:
+    base = {(r["clip"], r["robot"]): r for r in rows if r["variant"] == "alm"}
+    for r in rows:
+        b = base.get((r["clip"], r["robot"]))
+        if r["variant"] == "alm+sc" and b is not None:
+            rmse, solve = r["rmse"] / b["rmse"], r["solve_s"] / b["solve_s"]
+            print(f"{r['clip']} {r['robot']}: rmse x{rmse:.3f}, solve time x{solve:.2f}")
+
+
+if __name__ == "__main__":
+    main()
