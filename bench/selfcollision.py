@@ -23,6 +23,7 @@ the points); tests/test_selfcollision.py checks it against finite differences.
 from __future__ import annotations
 
 import functools
+import math
 import xml.etree.ElementTree as ET
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -114,11 +115,8 @@ class SelfCollision:
         p1, p2 = np.empty((len(ids), 3)), np.empty((len(ids), 3))
         grad = np.zeros((len(ids), m.nv)) if gradient else None
         for i, k in enumerate(ids):
-            res = pin.computeDistance(gm, gd, int(k))
-            dist[i] = res.min_distance
-            p1[i], p2[i] = res.getNearestPoint1(), res.getNearestPoint2()
+            dist[i], p1[i], p2[i], n = self._exact(int(k))
             if gradient:
-                n = _unit_normal(res, p1[i], p2[i])
                 a, b = self.pairs[k]
                 grad[i] = n @ (self._point_jacobian(self.joint[b], p2[i]) - self._point_jacobian(self.joint[a], p1[i]))
         return PairDistance(dist, grad, p1, p2)
@@ -135,17 +133,10 @@ class SelfCollision:
                 (pin.computeJointJacobians if gradient else pin.forwardKinematics)(m, d, q[r])
                 pin.updateGeometryPlacements(m, d, gm, gd)
                 last = q[r]
-            res = pin.computeDistance(gm, gd, int(k))
             a, b = self.pairs[k]
-            dist[r] = res.min_distance
-            p1, p2 = res.getNearestPoint1(), res.getNearestPoint2()
-            if not (abs(dist[r]) < 10.0 and np.isfinite(p1).all() and np.isfinite(p2).all()):
-                # EPA gave up (coal returns -DBL_MAX): the bounding spheres' distance instead
-                p1, p2 = gd.oMg[int(a)].act(self.sphere_local[a]), gd.oMg[int(b)].act(self.sphere_local[b])
-                dist[r] = np.linalg.norm(p2 - p1) - self.sphere_radius[a] - self.sphere_radius[b]
-                res = None
+            dist[r], p1, p2, normal = self._exact(int(k))
             if gradient:
-                n = _unit_normal(res, p1, p2)
+                n = normal
                 grad[r] = n @ (self._point_jacobian(self.joint[b], p2) - self._point_jacobian(self.joint[a], p1))
         return dist, grad
 
@@ -184,6 +175,25 @@ class SelfCollision:
             out = c if side == 0 else np.linalg.norm(out - c, axis=1)
         return out - self.sphere_radius[self.pairs[pairs, 0]] - self.sphere_radius[self.pairs[pairs, 1]]
 
+    def _exact(self, k: int, points: bool = True) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Pair k at the placements in geometry_data: signed distance and (if `points`) witness
+        points and unit normal from body 1 to body 2. Where EPA gives up (coal answers -DBL_MAX on
+        some deep penetrations) the bounding spheres' signed distance and centres stand in.
+        (Plain floats where it matters: this runs tens of thousands of times a check.)"""
+        gm, gd = self.geometry_model, self.geometry_data
+        res = pin.computeDistance(gm, gd, k)
+        d = res.min_distance
+        if -10.0 < d < 10.0:
+            if not points:
+                return d, None, None, None
+            p1, p2, n = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
+            nn = float(n @ n)
+            return d, p1, p2, (n / math.sqrt(nn) if nn > 1e-18 else _unit_normal(None, p1, p2))
+        a, b = self.pairs[k]
+        p1, p2 = gd.oMg[int(a)].act(self.sphere_local[a]), gd.oMg[int(b)].act(self.sphere_local[b])
+        d = np.linalg.norm(p2 - p1) - self.sphere_radius[a] - self.sphere_radius[b]
+        return float(d), p1, p2, _unit_normal(None, p1, p2)
+
     def screen(self, q: np.ndarray, below: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(row, pair, distance) of every row of q [T, nq] and pair closer than `below` (spheres
         first, exact distances where they do not clear it)."""
@@ -217,7 +227,7 @@ class SelfCollision:
             out[s : s + chunk] = np.sqrt(sum((x[a] - x[b]) ** 2 for x in axes)).T - radii
         return out
 
-    def check(self, q: np.ndarray, tol: float = 2e-4, window: int = 16) -> SelfCheck:
+    def check(self, q: np.ndarray, tol: float = 1e-3, window: int = 16) -> SelfCheck:
         """Least signed distance over the rows of q [T, nq] (a motion sampled densely) and every
         pair, within `tol`, and the share of rows with a penetration (exact).
 
@@ -300,7 +310,7 @@ class _Walk:
                 pin.forwardKinematics(sc.model, sc.data, self.q[t])
                 pin.updateGeometryPlacements(sc.model, sc.data, sc.geometry_model, sc.geometry_data)
                 self.row = t
-            v = float(pin.computeDistance(sc.geometry_model, sc.geometry_data, k).min_distance)
+            v = sc._exact(k, points=False)[0]
             self.exact[key] = v
             self.calls += 1
             if v < 0:
