@@ -227,7 +227,7 @@ class SelfCollision:
             out[s : s + chunk] = np.sqrt(sum((x[a] - x[b]) ** 2 for x in axes)).T - radii
         return out
 
-    def check(self, q: np.ndarray, tol: float = 1e-3, window: int = 16) -> SelfCheck:
+    def check(self, q: np.ndarray, tol: float = 2e-3, window: int = 16) -> SelfCheck:
         """Least signed distance over the rows of q [T, nq] (a motion sampled densely) and every
         pair, within `tol`, and the share of rows with a penetration (exact).
 

@@ -18,6 +18,13 @@
    its derivatives (eq. 24), or the same gradients by finite differences (`gradient="fd"`).
 6. Certification: a 1 kHz re-sampling; inter-sample violations add those times to the constraint
    grid and the solve resumes warm-started. `ok` only when the independent plan check passes.
+7. Self-collision (issue 16; the seed's future work, its Fig. 5 repaired inside the problem): with
+   the problem's collision model (bench.selfcollision), rows d_ij(q(t)) >= d_min (1 cm, or half
+   a pair's gap at rest where that is smaller) for the pairs that come within d_min + 2 cm of
+   each other, on a one-per-knot grid over 0.2 s windows around where they do; analytic
+   gradients from the witness points and frame Jacobians; only the rows the sphere or travel
+   bounds cannot clear are computed exactly. Certification also asks for no penetration at
+   1 kHz; penetrations found there become rows.
 """
 
 from __future__ import annotations
@@ -674,7 +681,7 @@ def _certify(problem: Problem, motion: Motion, rate_hz: float, collision=None) -
     res["passed"] = res["limits_passed"]
     if collision is not None:
         t = sample_times(motion, rate_hz)
-        sc = collision.check(motion.sample(t).q)
+        sc = collision.check(motion.sample(t).q, tol=5e-3)  # the sign matters here, not the last mm
         res["min_self_distance_m"] = sc.min_distance_m
         res["min_self_distance_pair"] = sc.pair
         res["self_collision_fraction"] = sc.colliding_fraction

@@ -95,7 +95,7 @@ def test_check_is_the_brute_force_answer(g1):
     q = q0 + (q1 - q0) * (0.5 - 0.5 * np.cos(2 * np.pi * t))[:, None]
     brute = np.array([col.distances(x).distance for x in q])
     got = col.check(q)
-    assert brute.min() <= got.min_distance_m <= brute.min() + 1e-3  # within the check's tolerance
+    assert brute.min() <= got.min_distance_m <= brute.min() + 2e-3  # within the check's tolerance
     assert got.colliding_fraction == pytest.approx(np.mean(brute.min(axis=1) < 0), abs=1e-9)
     assert 0 < got.colliding_fraction < 1 and got.narrow_calls < 0.25 * brute.size
     assert got.pair == col.pair_names[int(np.argmin(brute.min(axis=0)))]

@@ -28,6 +28,7 @@ CONTRACT_KEYS = (
     "joint_rmse_rad",
     "hand_error_m",
     "self_collision_steps",
+    "self_penetration_max_m",
     "sim_time_s",
     "wall_time_s",
 )
