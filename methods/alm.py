@@ -307,12 +307,12 @@ class _Solver:
             return np.zeros(0), (np.zeros((0, self.J)) if need_grad else None)
         q = bspline.evaluate(self.colb, C)
         # a lower bound of each row's distance: the last exact one less how far the pair can have
-        # moved since (the joints' changes times their levers), or the bounding spheres
-        moved = np.abs(q - self.col_q) @ self.col_levers.T if self.col_q is not None else np.inf
-        lower = self.col_d - moved[np.arange(self.n_col), self.col_lever_row] if self.col_q is not None else None
-        dist = self.collision.row_bounds(q, self.col_pair)
-        if lower is not None:
-            dist = np.maximum(dist, lower)
+        # moved since (the joints' changes times their levers); the bounding spheres the first time
+        if self.col_q is None:
+            dist = self.collision.row_bounds(q, self.col_pair)
+        else:
+            moved = np.abs(q - self.col_q) @ self.col_levers.T
+            dist = self.col_d - moved[np.arange(self.n_col), self.col_lever_row]
         exact = np.flatnonzero((dist < self.clearance[self.col_pair] + self.cfg.collision_near_m) | (lam_c > 0))
         grad = np.zeros((self.n_col, self.J)) if need_grad else None
         self.stats["collision_distances"] += len(exact)
