@@ -91,6 +91,7 @@ class SelfCollision:
             # coal's defaults (1e-6) leave micrometre noise: too coarse for a gradient check
             req.gjk_tolerance = req.epa_tolerance = 1e-9
         self.pair_names = tuple("|".join(sorted((body[a], body[b]))) for a, b in self.pairs)
+        self.pair_body = np.unique(np.array(self.pair_names, dtype=object), return_inverse=True)[1].astype(int)
         self.sphere_center, self.sphere_radius = _bounding_spheres(gm)
         self.sphere_local = [
             go.placement.actInv(c) for go, c in zip(gm.geometryObjects, self.sphere_center, strict=True)

@@ -279,7 +279,13 @@ class _Solver:
             h = self.knots[bspline.DEGREE + 1] - self.knots[bspline.DEGREE]
             self.col_grid = np.arange(0.5 * h, self.knots[-1] - bspline.DEGREE * h, h)
         q = bspline.evaluate(bspline.basis(self.knots, self.col_grid), self.coefs(x))
-        rows, close, _ = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
+        rows, close, d = self.collision.screen(q, self.cfg.d_min_m + self.cfg.collision_screen_m)
+        # one geometry pair per body pair and sample, the closest (a gripper is a dozen convex
+        # pieces: their rows would say the same thing ten times); the check adds any other that hits
+        body = self.collision.pair_body[close]
+        order = np.lexsort((d, body, rows))
+        first = np.r_[True, (np.diff(rows[order]) != 0) | (np.diff(body[order]) != 0)]
+        rows, close = rows[order][first], close[order][first]
         times, pairs = [np.asarray(extra_times, float)], [np.asarray(extra_pairs, int)]
         w = self.cfg.collision_window_s
         for k in np.unique(close):
