@@ -36,7 +36,14 @@ def test_json_fields_and_motion_file(clips_dir, tmp_path, capsys):
     assert out.count("\n") == 1
     rec = json.loads(out)
     assert set(rec) == FIELDS
-    assert set(rec["plan"]) == {"max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad"}
+    limits = {"max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad"}
+    assert set(rec["plan"]) == limits | {
+        "min_self_distance_m",
+        "self_collision_fraction",
+        "min_self_distance_pair",
+        "min_self_distance_time_s",
+    }
+    assert rec["plan"]["min_self_distance_m"] > -1 and 0 <= rec["plan"]["self_collision_fraction"] <= 1
     assert set(rec["fidelity"]) == {"joint_rmse_rad", "keypoint_rmse_m"}
     assert rec["status"] == "ok" and rec["error"] == ""
     assert rec["clip"] == CLIP.removesuffix(".bvh") and rec["robot"] == "g1" and rec["method"] == "kinematic"
