@@ -284,7 +284,7 @@ class _Solver:
         # pieces: their rows would say the same thing ten times); the check adds any other that hits
         body = self.collision.pair_body[close]
         order = np.lexsort((d, body, rows))
-        first = np.r_[True, (np.diff(rows[order]) != 0) | (np.diff(body[order]) != 0)]
+        first = np.r_[True, (np.diff(rows[order]) != 0) | (np.diff(body[order]) != 0)][: len(order)]
         rows, close = rows[order][first], close[order][first]
         times, pairs = [np.asarray(extra_times, float)], [np.asarray(extra_pairs, int)]
         w = self.cfg.collision_window_s
