@@ -33,7 +33,15 @@ from methods import MethodResult
 
 RATIO_TOL = 1.005  # plan ratios an `ok` may show (CONTRACT: +0.5 %, as alm certifies)
 POSITION_TOL_RAD = 1e-6
-PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
+PLAN_KEYS = (
+    "max_torque_ratio",
+    "max_velocity_ratio",
+    "max_position_violation_rad",
+    "min_self_distance_m",
+    "self_collision_fraction",
+    "min_self_distance_time_s",
+)
+PLAN_TEXT_KEYS = ("min_self_distance_pair",)
 FIDELITY_KEYS = ("joint_rmse_rad", "keypoint_rmse_m")
 
 
@@ -99,7 +107,7 @@ def retarget_human(
     plan = fid = None
     if result.motion is not None and result.status != "failed":
         progress.stage("plan_check")
-        plan = check_plan(problem.model, problem.limits, result.motion)
+        plan = check_plan(problem.model, problem.limits, result.motion, collision=problem.collision)
         progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
         result = overruled(result, plan, methods.enforced_limits(method))
@@ -182,7 +190,10 @@ def _record(human, robot: str, method: str, result: MethodResult, plan, fid) -> 
         "clip_duration_s": float(human.duration_s),
         "motion_duration_s": float(duration),
         "time_stretch": float(duration / human.duration_s) if human.duration_s > 0 else nan,
-        "plan": {k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
+        "plan": {
+            **{k: (float(getattr(plan, k)) if plan is not None else nan) for k in PLAN_KEYS},
+            **{k: (str(getattr(plan, k)) if plan is not None else "") for k in PLAN_TEXT_KEYS},
+        },
         "fidelity": {k: (float(getattr(fid, k)) if fid is not None else nan) for k in FIDELITY_KEYS},
     }
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -43,6 +44,7 @@ class Problem:
     q_start: np.ndarray  # [J] rest posture at the start
     q_end: np.ndarray  # [J] rest posture at the end
     branch_switches: int = 0  # jumps of q_c to another IK branch (bench.reference.joints)
+    collision: Any = None  # bench.selfcollision.SelfCollision on `model`, or None (no self-collision)
 
     @property
     def n_frames(self) -> int:

@@ -143,7 +143,7 @@ def _external(job: Job, row: dict[str, Any]) -> None:
     progress.stage("reference")
     problem = build_problem(human, robot)
     progress.stage("plan_check")
-    plan = check_plan(robot.upper_model, robot.limits, motion)
+    plan = check_plan(robot.upper_model, robot.limits, motion, collision=problem.collision)
     clip_s = problem.duration_s
     row.update(
         {

@@ -45,6 +45,9 @@ def test_json_fields_and_motion_file(clips_dir, tmp_path, capsys):
     f = rec["fidelity"]
     assert f["mpjpe_pa_mm"] <= f["mpjpe_l_mm"] == pytest.approx(f["mpjpe_g_mm"])  # pelvis frame: l = g
     assert f["mpjpe_g_mm"] <= 1e3 * f["keypoint_rmse_m"] + 1e-9  # a mean is at most the RMS
+    collision = {"min_self_distance_m", "self_collision_fraction", "min_self_distance_pair", "min_self_distance_time_s"}
+    assert collision <= set(rec["plan"])
+    assert rec["plan"]["min_self_distance_m"] > -1 and 0 <= rec["plan"]["self_collision_fraction"] <= 1
     assert rec["status"] == "ok" and rec["error"] == ""
     assert rec["clip"] == CLIP.removesuffix(".bvh") and rec["robot"] == "g1" and rec["method"] == "kinematic"
     assert rec["time_stretch"] == pytest.approx(1.0)

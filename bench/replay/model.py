@@ -22,6 +22,8 @@ _CON_FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
 _CON_FORCE = 1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
 _CON_TORQUE = 1 << int(mujoco.mjtConDataField.mjCONDATA_TORQUE)
 _CON_POS = 1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
+_CON_DIST = 1 << int(mujoco.mjtConDataField.mjCONDATA_DIST)
+_REDUCE_MINDIST = 1
 _REDUCE_NETFORCE = 3  # contact sensor reduce="netforce": net wrench about the force-weighted centroid
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -49,6 +51,7 @@ class _Sensors(NamedTuple):
     floor_wrench: slice  # found, force[3], torque[3], pos[3] of every robot-floor contact
     foot_found: list[int]  # sensordata column: contacts of foot i with the floor
     all_found: int  # every contact in the model
+    self_contact: slice  # found, dist of the deepest robot-robot contact
     corners: slice  # [F * C * 3] sole corner positions (world)
     joint_frc: slice  # applied actuator torque of every tracked joint (after the clamp)
 
@@ -110,6 +113,7 @@ class ReplayModel:
             floor_wrench=cols("replay_floor"),
             foot_found=[cols(f"replay_foot{i}").start for i in range(F)],
             all_found=cols("replay_all").start,
+            self_contact=cols("replay_self"),
             corners=slice(c0, c0 + 3 * sum(self.n_corners)),
             joint_frc=slice(cols("replay_jfrc0").start, cols(f"replay_jfrc{len(layout.tracked_joints) - 1}").stop),
         )
@@ -170,6 +174,15 @@ class ReplayModel:
                 intprm=[_CON_FOUND, 0, 1],
             )
         spec.add_sensor(name="replay_all", type=S.mjSENS_CONTACT, intprm=[_CON_FOUND, 0, 1])
+        spec.add_sensor(  # robot against robot (subtree vs subtree: the floor is not in it)
+            name="replay_self",
+            type=S.mjSENS_CONTACT,
+            objtype=O.mjOBJ_XBODY,
+            objname=layout.root_body,
+            reftype=O.mjOBJ_XBODY,
+            refname=layout.root_body,
+            intprm=[_CON_FOUND | _CON_DIST, _REDUCE_MINDIST, 1],
+        )
         for i, (body, corners) in enumerate(zip(layout.foot_bodies, layout.sole_corners, strict=True)):
             b = spec.body(body)
             for k, c in enumerate(np.asarray(corners, dtype=float)):

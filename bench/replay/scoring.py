@@ -90,6 +90,7 @@ def score(
         "joint_rmse_rad": mt.joint_rmse(q_sim[during], tr.q_ref[during]),
         "hand_error_m": hands.rms_m,
         "self_collision_steps": int(np.count_nonzero(self_contacts > 0)),
+        **_self_contact(rm, tr),
         "sim_time_s": float(T * rm.dt),
         "wall_time_s": tr.wall_time_s,
         # extras
@@ -147,6 +148,15 @@ def score(
         motion_s=motion_steps * rm.dt,
     )
     return metrics, series
+
+
+def _self_contact(rm: ReplayModel, tr: Trace) -> dict[str, Any]:
+    """Robot-robot contact figures (bench.selfcollision.replay_self_contact) of a trace."""
+    from bench.selfcollision import replay_self_contact
+
+    if tr.self_found is None:
+        return {}
+    return replay_self_contact(rm.model, tr.qpos, tr.self_found, tr.self_dist, rm.layout.floor_geom)
 
 
 def _end_com_margin(rm: ReplayModel, tr: Trace) -> float:

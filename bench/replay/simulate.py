@@ -42,6 +42,8 @@ class Trace(NamedTuple):
     all_found: np.ndarray  # [T] every contact
     corners: np.ndarray  # [T, F, C, 3] sole corners in the world
     wall_time_s: float  # the rollout alone
+    self_found: np.ndarray | None = None  # [T] robot-robot contacts
+    self_dist: np.ndarray | None = None  # [T] signed distance of the deepest one (0 if none)
 
 
 def simulate(
@@ -119,4 +121,6 @@ def record(
         all_found=sd[:, s.all_found].astype(int),
         corners=sd[:, s.corners].reshape(len(sd), F, C, 3),
         wall_time_s=wall,
+        self_found=sd[:, s.self_contact.start].astype(int),
+        self_dist=sd[:, s.self_contact.start + 1].copy(),
     )
