@@ -11,10 +11,12 @@ per control step) and the whole control step (state conversion, pinocchio terms,
 solve: the policy's time per call that solves). BLAS is held to one thread. The best of
 `--repeats` runs is kept.
 
-Why 250 Hz is the default control rate: the fastest closed loops it runs are the upper body's
-joint PD in the QP (kp 400 s^-2, 3 Hz) and the centre of mass (kp 60 s^-2, 1.2 Hz); 250 Hz is
-80x the first, and between solves the velocity actuators hold each joint to the QP's acceleration
-at 1 kHz.
+Why 250 Hz is the default control rate: the fastest loops the QP closes are the feet's (kp 400
+s^-2, 3.2 Hz) and the pelvis's (kp 200 s^-2, 2.3 Hz), the centre of mass's is 1.2 Hz (kp 60 s^-2);
+250 Hz is 80x the fastest. The upper body's joint PD runs in MuJoCo's actuators at 1 kHz, and
+between solves the legs' velocity actuators hold each joint to the QP's acceleration at 1 kHz.
+1 kHz control gave the same fall on a Talos walk clip as 250 Hz (a fault fixed since by gains,
+not by rate).
 """
 
 from __future__ import annotations
