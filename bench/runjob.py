@@ -59,7 +59,7 @@ class _Stage:
 class WorkerCache:
     """A worker's clip and reference caches, passed to bench.pipeline as its `Sources`.
 
-    Clips: the last four read. References: the clip x robot this worker last ran (the reference
+    Clips: the last four read. References and plans: the clip x robot this worker last ran (the reference
     costs seconds on a long clip; the methods of a clip x robot share it, and the scheduler keeps
     them on one worker). A cached reference is shared by several runs, so its arrays are made
     read-only: no method may edit it."""
@@ -67,6 +67,22 @@ class WorkerCache:
     def __init__(self) -> None:
         self.human = functools.lru_cache(maxsize=4)(self._read)
         self._problems: dict[tuple, Any] = {}
+        self._plans: dict[tuple, Any] = {}
+
+    def retargeted(self, job: Job) -> Any:
+        """The job's plan (bench.pipeline.retarget_clip), computed once per clip x robot x method
+        x settings on this worker: the runs of one plan under several controllers share it (the
+        methods are deterministic, so a second solve would give the same plan at the same cost)."""
+        from bench import pipeline
+
+        key = (job.clip_path, job.asf, job.robot, job.method, job.overrides)
+        if key not in self._plans:
+            if {k[:3] for k in self._plans} != {key[:3]}:
+                self._plans.clear()  # one clip x robot at a time, as the references
+            self._plans[key] = pipeline.retarget_clip(
+                Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf, sources=self.sources()
+            )
+        return self._plans[key]
 
     @staticmethod
     def _read(clip_path: str, asf: str | None):
@@ -103,10 +119,7 @@ _cache = WorkerCache()  # one per worker process (the jobs of a worker run one a
 def _method(job: Job, row: dict[str, Any]) -> None:
     from bench import pipeline
 
-    sources = _cache.sources()
-    rt = pipeline.retarget_clip(
-        Path(job.clip_path), job.robot, job.method, dict(job.overrides), asf=job.asf, sources=sources
-    )
+    rt = _cache.retargeted(job)
     row.update(flatten_record(rt.record))
     motion = rt.result.motion
     if motion is None and row["status"] == "infeasible":
