@@ -22,13 +22,14 @@ def test_shipped_suites():
     default = load_suite("default")
     assert default.robots == tuple(robot_names())  # every robot of the robots folder
     assert {"talos", "g1"} <= set(default.robots)
-    assert [m.label for m in default.methods] == ["kinematic", "alm", "sequential"]
+    assert [m.label for m in default.methods] == ["kinematic", "alm", "sequential", "toppra"]
+    assert default.replay["controllers"] == ["held", "wbc"]  # each plan under both (one row each)
     assert default.clips == () and default.external == ()
     assert load_suite("smoke").robots == ("g1",)
     balanced = load_suite("balanced")
     assert balanced.replay["balance"] == "cart-table"
     assert balanced.robots == default.robots
-    assert [m.label for m in balanced.methods] == [m.label for m in default.methods]
+    assert [m.label for m in balanced.methods] == ["kinematic", "alm", "sequential"]
 
 
 def test_methods_overrides_external_and_replay(tmp_path):
