@@ -58,7 +58,8 @@ def main() -> int:
         f"- machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['system']}, Python {m['python']}",
         f"- code: mimicbench {v.get('mimicbench')} ({meta['code_version']}), git {git.get('commit')}"
         + (" with uncommitted changes" if git.get("dirty") else ""),
-        f"- versions: mujoco {v.get('mujoco')}, pin {v.get('pin')}, clarabel {v.get('clarabel')}, "
+        f"- versions: mujoco {v.get('mujoco')}, dm-control {v.get('dm-control')}, pin {v.get('pin')}, "
+        f"coal {v.get('coal')}, clarabel {v.get('clarabel')}, "
         f"example-robot-data {v.get('example-robot-data')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}",
         f"- clips ({table['clip'].nunique()}): {', '.join(dict.fromkeys(table['clip']))}; "
         f"robots {', '.join(dict.fromkeys(table['robot']))}; {len(table)} runs: "
@@ -73,19 +74,36 @@ def main() -> int:
         "limits; imitation: the field's metrics of the plan against the human; replay: scored up to a fall, "
         "ZMP margins over samples with support only), each with its legend under it; each cell median / worst.",
         "",
-        "## By method, all robots",
-        "",
-        format_table(compare_table(table, "method"), "method", "md"),
-        "",
     ]
-    for robot in dict.fromkeys(table["robot"]):
-        part = table[table["robot"] == robot]
-        lines += [f"## By method, {robot}", "", format_table(compare_table(part, "method"), "method", "md"), ""]
+    controllers = list(dict.fromkeys(table["controller"].fillna("held"))) if "controller" in table else ["held"]
+    ctl = table["controller"].fillna("held") if "controller" in table else None
+    for c in controllers:  # the plan tables repeat under each controller: the plans are the same
+        part_c = table if ctl is None else table[ctl == c]
+        title = f", controller {c}" if len(controllers) > 1 else ""
+        lines += [
+            f"## By method, all robots{title}",
+            "",
+            format_table(compare_table(part_c, "method"), "method", "md"),
+            "",
+        ]
+        for robot in dict.fromkeys(part_c["robot"]):
+            part = part_c[part_c["robot"] == robot]
+            lines += [
+                f"## By method, {robot}{title}",
+                "",
+                format_table(compare_table(part, "method"), "method", "md"),
+                "",
+            ]
+    if len(controllers) > 1:
+        lines += ["## By controller", "", format_table(compare_table(table, "controller"), "controller", "md"), ""]
     lines += ["## By robot", "", format_table(compare_table(table, "robot"), "robot", "md"), ""]
     bad = table[table["status"] == "failed"]
     if len(bad):
         lines += ["## Failed runs", ""]
-        lines += [f"- {r.clip} / {r.robot} / {r.method}: {r.error}" for r in bad.itertuples()]
+        lines += [
+            f"- {r.clip} / {r.robot} / {r.method} / {getattr(r, 'controller', 'held')}: {r.error}"
+            for r in bad.itertuples()
+        ]
         lines.append("")
     readme = Path(args.readme)
     readme.parent.mkdir(parents=True, exist_ok=True)
