@@ -125,9 +125,5 @@ def _long_functions(limit: int) -> list[str]:
     return sorted(out)
 
 
-# split in other work of this round: alm._solve (self-collision), bench/replay.py (the controllers)
-ELSEWHERE = ("methods.alm._solve ", "bench.replay.")
-
-
 def test_no_function_over_100_lines():
-    assert [f for f in _long_functions(100) if not f.startswith(ELSEWHERE)] == []
+    assert _long_functions(100) == []

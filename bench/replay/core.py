@@ -146,14 +146,7 @@ def replay(
         metrics.update(cmd.policy.figures())
     pz = cmd.plan_zmp
     series = series._replace(plan_zmp_times=pz.times, plan_zmp_xy=pz.zmp_xy, plan_zmp_margin_m=pz.margin_m)
-    metrics["plan_zmp_min_margin_m"] = pz.min_margin_m
-    metrics["plan_zmp_outside_fraction"] = float(np.mean(pz.margin_m < 0.0))
-    metrics["plan_zmp_is"] = (
-        "rigid-body ZMP of the commanded motion (the upper body's, with the pelvis and legs at "
-        "standing, or moved by the balance) "
-        f"(pinocchio RNEA, every {every * dt * 1e3:g} ms of the scored window): < 0, the command itself "
-        "asks the floor for a moment outside the soles"
-    )
+    metrics.update(_plan_zmp_figures(pz, every * dt))
     metrics["blend_s"] = tl.n_blend * dt
     metrics["end_speed_rad_s"] = float(tl.end_speed.max()) if len(tl.end_speed) else 0.0
     metrics["stop_s"] = tl.n_stop * dt
@@ -169,3 +162,17 @@ def replay(
     metrics["wall_time_s"] = time.perf_counter() - wall0  # control, simulation, metrics, log
     metrics["real_time_factor"] = metrics["sim_time_s"] / metrics["wall_time_s"]
     return ReplayResult(metrics, series, robot.name, written)
+
+
+def _plan_zmp_figures(pz: Any, every_s: float) -> dict[str, Any]:
+    """The plan's own rigid-body ZMP figures (as the controller commands it)."""
+    return {
+        "plan_zmp_min_margin_m": pz.min_margin_m,
+        "plan_zmp_outside_fraction": float(np.mean(pz.margin_m < 0.0)),
+        "plan_zmp_is": (
+            "rigid-body ZMP of the commanded motion (the upper body's, with the pelvis and legs at "
+            "standing, or moved by the balance) "
+            f"(pinocchio RNEA, every {every_s * 1e3:g} ms of the scored window): < 0, the command itself "
+            "asks the floor for a moment outside the soles"
+        ),
+    }

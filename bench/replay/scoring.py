@@ -98,10 +98,6 @@ def score(
         "hand_error_is": "RMS over the motion's 1 kHz samples and both hands of |p_sim - p_plan|, pelvis frame",
         "pelvis_drop_m": fall.pelvis_drop_m,
         "end_com_margin_m": com_end,
-        "fell_is": (
-            f"the pelvis drops more than {max_drop_m:g} m, a body other than a foot touches the floor, or "
-            "the replay ends with the centre of mass outside the support polygon (tipping over)"
-        ),
         "fall_time_s": fall.first_fall_time_s,
         "non_foot_floor_contact": fall.non_foot_floor_contact,
         "median_zmp_margin_m": float(np.median(z.margin_m)),
@@ -111,16 +107,7 @@ def score(
         ),
         "leg_max_torque_demand_ratio": legs.max_ratio,
         "leg_torque_saturation_fraction": legs.saturation_fraction,
-        "torque_demand_is": (
-            "sum of the joint's position (kp), velocity (kv) and feed-forward (plan RNEA) actuators before "
-            "MuJoCo's clamp at the effort limit; upper-body joints; "
-            + ("passive joint damping/friction kept in the model" if passive else "no passive joint damping/friction")
-        ),
-        "self_collision_is": (
-            "1 kHz steps with any contact between two robot bodies; MuJoCo excludes bodies welded "
-            "together, one joint apart, or touching at the standing posture, and the robot TOML's "
-            "[mujoco] exclude_unreachable / exclude_held pairs (robots/README.md)"
-        ),
+        **_descriptions(max_drop_m, passive),
         "rate_hz": 1.0 / rm.dt,
         "settle_s": settle_steps * rm.dt,  # rest -> start posture, then held (not scored but for falls)
         "motion_s": motion_steps * rm.dt,
@@ -148,6 +135,26 @@ def score(
         motion_s=motion_steps * rm.dt,
     )
     return metrics, series
+
+
+def _descriptions(max_drop_m: float, passive: bool) -> dict[str, str]:
+    """What the fall, torque-demand and self-collision figures mean (in the replay's output)."""
+    return {
+        "fell_is": (
+            f"the pelvis drops more than {max_drop_m:g} m, a body other than a foot touches the floor, or "
+            "the replay ends with the centre of mass outside the support polygon (tipping over)"
+        ),
+        "torque_demand_is": (
+            "sum of the joint's position (kp), velocity (kv) and feed-forward (plan RNEA) actuators before "
+            "MuJoCo's clamp at the effort limit; upper-body joints; "
+            + ("passive joint damping/friction kept in the model" if passive else "no passive joint damping/friction")
+        ),
+        "self_collision_is": (
+            "1 kHz steps with any contact between two robot bodies; MuJoCo excludes bodies welded "
+            "together, one joint apart, or touching at the standing posture, and the robot TOML's "
+            "[mujoco] exclude_unreachable / exclude_held pairs (robots/README.md)"
+        ),
+    }
 
 
 def _self_contact(rm: ReplayModel, tr: Trace) -> dict[str, Any]:
