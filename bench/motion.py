@@ -42,6 +42,7 @@ class Motion:
     method: str = ""
     clip: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # more arrays for the file (e.g. legs_q)
 
     @property
     def t_start(self) -> float:
@@ -122,6 +123,7 @@ def save_motion(
         spline_knots=motion.spline.t,
         spline_coefs=motion.spline.c,
         spline_degree=np.int64(motion.spline.k),
+        **{k: np.asarray(v) for k, v in motion.extras.items()},
     )
     tmp.replace(path)
     return path

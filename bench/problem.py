@@ -42,6 +42,9 @@ class Problem:
     sigma: float  # weight of the keypoint term against the joint term
     q_start: np.ndarray  # [J] rest posture at the start
     q_end: np.ndarray  # [J] rest posture at the end
+    pelvis_z_ref: np.ndarray | None = (
+        None  # [N] the human's vertical pelvis motion from frame 0, scaled to the robot, m
+    )
 
     @property
     def n_frames(self) -> int:

@@ -149,4 +149,13 @@ def build_problem(
         sigma=float(sigma),
         q_start=q_start,
         q_end=q_end,
+        pelvis_z_ref=lowpass(pelvis_height(human, robot), fps, smooth_hz),
     )
+
+
+def pelvis_height(human: HumanMotion, robot: Robot) -> np.ndarray:
+    """[T] the human's pelvis height from its first frame, scaled by the robot's standing pelvis
+    height over the human's median one (the seed's section VII keeps this vertical motion)."""
+    z = human.position("pelvis")[:, 2]
+    scale = float(robot.standing_q[2]) / max(float(np.median(z)), 1e-3)
+    return (z - z[0]) * scale

@@ -1,0 +1,227 @@
+"""The standing robot as one rigid-body system: the upper body's joints, the pelvis translated
+(orientation kept upright) and the legs that keep both soles flat and fixed on the floor.
+
+For a pelvis translation p(t) from its standing position (world axes) the legs follow by inverse
+kinematics (`legs`): each foot's placement is a 6-D equality solved by Gauss-Newton on the leg's
+six joints, then
+    qd_legs  = K pd,          K = -J_leg^-1 J_base[:, :3] R^T    (the foot's velocity is zero)
+    qdd_legs = J_leg^-1 (-J_base[:, :3] R^T pdd - Jdot v)         (and its acceleration)
+with J the foot frame's LOCAL Jacobian and Jdot v its acceleration at zero joint acceleration.
+Free-flyer inverse dynamics (pinocchio RNEA) of that state gives the wrench the floor must supply
+(`floor_wrench`, world axes, about the world origin) and every joint's torque; the legs' torques
+subtract the floor's push at the sole corners, split as flat soles can carry it (bench.footforce,
+as the replay's leg feed-forward does). `ZmpRows` writes "ZMP inside the support polygon shrunk by
+a margin" as rows linear in that wrench: the ZMP (-n_y, n_x) / f_z lies on the inner side of an
+edge a . z <= b exactly when a . (-n_y, n_x) - b f_z <= 0 (f_z > 0).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from bench import metrics as mt
+from bench.footforce import CornerForces, pyramid_edges
+from bench.planzmp import WholeBody
+
+IK_TOL = 1e-10  # foot pose error (m, rad) at which the leg inverse kinematics stops
+
+
+class LegState(NamedTuple):
+    q: np.ndarray  # [T, L] leg joints (robot.leg_joint_names order)
+    qd: np.ndarray
+    qdd: np.ndarray
+    K: np.ndarray  # [T, L, 3] d q_legs / d pelvis translation (world axes)
+    foot_error: np.ndarray  # [T] largest foot pose error left by the inverse kinematics (m or rad)
+
+
+class ZmpRows(NamedTuple):
+    """Edges a_e . z <= b_e of the support polygon shrunk by a margin: a [E, 2] unit outward
+    normals, b [E] offsets (world, metres)."""
+
+    a: np.ndarray
+    b: np.ndarray
+
+    def values(self, wrench: np.ndarray) -> np.ndarray:
+        """a . (-n_y, n_x) - b f_z [T, E] for floor wrenches [T, 6] (force, moment at the origin):
+        <= 0 where the ZMP lies inside (when f_z > 0), in N m."""
+        z = np.stack([-wrench[:, 4], wrench[:, 3]], axis=1)
+        return z @ self.a.T - wrench[:, 2:3] * self.b[None, :]
+
+    def jacobian(self) -> np.ndarray:
+        """d values / d wrench: [E, 6] (constant: the rows are linear in the wrench)."""
+        out = np.zeros((len(self.b), 6))
+        out[:, 2] = -self.b
+        out[:, 3] = self.a[:, 1]
+        out[:, 4] = -self.a[:, 0]
+        return out
+
+
+def shrunk_edges(hull: np.ndarray, margin_m: float) -> ZmpRows:
+    """The half-planes of a counter-clockwise convex polygon [K >= 3, 2], each moved `margin_m`
+    inwards."""
+    d = np.roll(hull, -1, axis=0) - hull
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1, keepdims=True)
+    return ZmpRows(n, np.einsum("ij,ij->i", n, hull) - margin_m)
+
+
+class StandingBody:
+    """The free-flyer model with the feet fixed at their standing placements (see the module
+    docstring): leg inverse kinematics, full states, floor wrench, leg torques."""
+
+    def __init__(self, robot: Any):
+        self.robot = robot
+        self.wb = wb = WholeBody(robot)
+        self.model, self.data = wb.model, wb.model.createData()
+        self.R = wb.base0.rotation.copy()
+        self.base0 = wb.base0.translation.copy()
+        self.targets = wb.foot_placements()
+        legs_v = list(wb.legs_v)
+        self.foot_cols = [np.array([legs_v.index(c) for c in cols]) for cols in wb.foot_legs_v]
+        self.hull = wb.support_hull()
+        self.weight = float(pin.computeTotalMass(self.model) * np.linalg.norm(self.model.gravity.linear))
+        self.com_height = wb.com_height()
+        self.edges = pyramid_edges(0.8 * float(robot.spec.mujoco.friction[0]))
+        self.corners = [np.asarray(s.corners, float) for s in robot.soles]
+
+    def legs(self, offset: np.ndarray, vel: np.ndarray, acc: np.ndarray, q_init: np.ndarray | None = None) -> LegState:
+        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]: the
+        inverse kinematics and Jacobians per sample, the small linear solves batched."""
+        wb, m, d = self.wb, self.model, self.data
+        T, L = len(offset), len(wb.legs_v)
+        n_feet = len(wb.foot_frames)
+        Jl, Jb = np.empty((n_feet, T, 6, 6)), np.empty((n_feet, T, 6, 3))
+        Q = np.tile(wb.q0, (T, 1))
+        Q[:, :3] += offset
+        err = np.empty(T)
+        q_legs = wb.q0[wb.legs_q].copy()
+        for k in range(T):
+            q = Q[k]
+            q[wb.legs_q] = q_init[k] if q_init is not None else q_legs
+            err[k] = self._ik(q)
+            q_legs = q[wb.legs_q]
+            pin.computeJointJacobians(m, d, q)
+            for i, (f, cols) in enumerate(zip(wb.foot_frames, wb.foot_legs_v, strict=True)):
+                Jf = pin.getFrameJacobian(m, d, f, pin.LOCAL)
+                Jl[i, k], Jb[i, k] = Jf[:, cols], Jf[:, :3] @ self.R.T
+        K = np.empty((T, L, 3))
+        for i, pos in enumerate(self.foot_cols):
+            K[:, pos] = -np.linalg.solve(Jl[i], Jb[i])
+        qd = np.einsum("tlc,tc->tl", K, vel)
+        V = np.zeros((T, m.nv))
+        V[:, :3], V[:, wb.legs_v] = vel @ self.R, qd
+        zero = np.zeros(m.nv)
+        drift = np.empty((n_feet, T, 6))
+        for k in range(T):
+            pin.forwardKinematics(m, d, Q[k], V[k], zero)
+            for i, f in enumerate(wb.foot_frames):
+                drift[i, k] = pin.getFrameAcceleration(m, d, f, pin.LOCAL).vector
+        qdd = np.empty((T, L))
+        for i, pos in enumerate(self.foot_cols):
+            rhs = -np.einsum("tij,tj->ti", Jb[i], acc) - drift[i]
+            qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
+        return LegState(Q[:, wb.legs_q], qd, qdd, K, err)
+
+    def _ik(self, q: np.ndarray, iterations: int = 8) -> float:
+        """Gauss-Newton on both feet's 6-D placement errors, in place on q; the error left."""
+        wb, m, d = self.wb, self.model, self.data
+        worst = np.inf
+        for _ in range(iterations):
+            pin.framesForwardKinematics(m, d, q)
+            worst, steps = 0.0, []
+            for f, target in zip(wb.foot_frames, self.targets, strict=True):
+                e = pin.log6(d.oMf[f].actInv(target)).vector  # in the foot frame
+                worst = max(worst, float(np.abs(e).max()))
+                steps.append(e)
+            if worst < IK_TOL:
+                break
+            pin.computeJointJacobians(m, d, q)
+            for f, cols_q, cols_v, e in zip(wb.foot_frames, wb.foot_legs_q, wb.foot_legs_v, steps, strict=True):
+                q[cols_q] += np.linalg.solve(pin.getFrameJacobian(m, d, f, pin.LOCAL)[:, cols_v], e)
+        return worst
+
+    def states(self, up: tuple, pelvis: tuple, legs: LegState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Full-model q [T, nq], v, a [T, nv] from the upper body's (q, qd, qdd) [T, J], the
+        pelvis translation's (p, pd, pdd) [T, 3] and the legs."""
+        wb = self.wb
+        T = len(up[0])
+        Q = np.tile(wb.q0, (T, 1))
+        V, A = np.zeros((T, self.model.nv)), np.zeros((T, self.model.nv))
+        Q[:, :3] += pelvis[0]
+        V[:, :3], A[:, :3] = pelvis[1] @ self.R, pelvis[2] @ self.R  # R^T x, row-wise
+        Q[:, wb.upper_q], V[:, wb.upper_v], A[:, wb.upper_v] = up
+        Q[:, wb.legs_q], V[:, wb.legs_v], A[:, wb.legs_v] = legs.q, legs.qd, legs.qdd
+        return Q, V, A
+
+    def inverse_dynamics(self, Q, V, A) -> tuple[np.ndarray, np.ndarray]:
+        """RNEA rows tau [T, nv] (no contact: the base rows are what the floor must supply) and the
+        floor wrench [T, 6] (force, moment about the world origin, world axes)."""
+        m, d = self.model, self.data
+        tau = np.empty((len(Q), m.nv))
+        for k in range(len(Q)):
+            tau[k] = pin.rnea(m, d, Q[k], V[k], A[k])
+        return tau, self.floor_wrench(tau, Q)
+
+    def floor_wrench(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        f = tau[:, :3] @ self.R.T
+        n = tau[:, 3:6] @ self.R.T + np.cross(Q[:, :3], f)
+        return np.concatenate([f, n], axis=1)
+
+    def leg_torques(self, Q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Leg joint torques [T, L]: the RNEA rows minus the floor's push at the sole corners
+        (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
+        where a corner would pull)."""
+        m, d, wb = self.model, self.data, self.wb
+        T = len(Q)
+        Jk = np.empty((T, sum(len(c) for c in self.corners), 3, m.nv))
+        for k in range(T):
+            pin.computeJointJacobians(m, d, Q[k])
+            pin.updateFramePlacements(m, d)
+            row = 0
+            for f, cs in zip(wb.foot_frames, self.corners, strict=True):
+                J = pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)
+                for c in cs:
+                    Jk[k, row] = J[:3] - pin.skew(d.oMf[f].rotation @ c) @ J[3:]
+                    row += 1
+        fk = self._corner_forces(Jk[:, :, :, :6], tau[:, :6])
+        return tau[:, wb.legs_v] - np.einsum("tkil,tki->tl", Jk[:, :, :, wb.legs_v], fk)
+
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+        probe = CornerForces(gen[0], self.edges)
+        E, reg, scale = probe.edges, probe.reg, probe.scale
+        T, K = gen.shape[:2]
+        A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
+        b = wrench * scale
+        AAt = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(6)
+        x = np.einsum("tdn,td->tn", A, np.linalg.solve(AAt, b[..., None])[..., 0])
+        for k in np.flatnonzero(x.min(axis=1) < 0.0):
+            x[k] = _nnls(A[k], b[k], reg)
+        return np.einsum("tke,ei->tki", x.reshape(T, K, len(E)), E)
+
+    def zmp(self, wrench: np.ndarray) -> np.ndarray:
+        """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""
+        z = mt.zmp_from_base_wrench(wrench[:, :3], wrench[:, 3:])
+        z[wrench[:, 2] <= 0] = np.nan
+        return z
+
+
+def _nnls(A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+    """The regularised non-negative least squares of bench.footforce for one sample."""
+    from scipy.optimize import nnls
+
+    n = A.shape[1]
+    x, _ = nnls(np.vstack([A, reg * np.eye(n)]), np.r_[b, np.zeros(n)], maxiter=50 * n)
+    return x
+
+
+def sample_pelvis(spline, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pelvis translation, velocity, acceleration [T, 3] of a BSpline of offsets; held (at rest)
+    outside its interval."""
+    times = np.asarray(times, float)
+    t0, t1 = float(spline.t[spline.k]), float(spline.t[-spline.k - 1])
+    inside = ((times >= t0) & (times <= t1))[:, None]
+    t = np.clip(times, t0, t1)
+    return spline(t), spline(t, 1) * inside, spline(t, 2) * inside

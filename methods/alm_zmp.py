@@ -1,0 +1,634 @@
+"""`alm_zmp`: the seed paper's method with the legs, the pelvis and the ZMP inside the problem.
+
+One problem for the whole standing robot, on the ALM machinery of methods/alm.py (Algorithm 1
+re-timing, quartic B-splines with rest ends, the augmented Lagrangian's outer and inner loops):
+- variables: the upper body's spline coefficients (as `alm`) and a spline of the pelvis
+  translation p(t) from its standing position (world x, y, z; orientation kept upright), zero at
+  both ends; the legs follow exactly, by inverse kinematics, so that both soles stay flat and
+  fixed (bench.wholebody: q_legs(p), qd_legs = K pd, qdd_legs from the feet's zero acceleration);
+- objective: `alm`'s (joint and keypoint tracking on the re-timed frames, acceleration
+  regulariser) + `pelvis_z_weight` x mean (p_z(t_n) - z_c[n])^2, the human's scaled vertical
+  pelvis motion (the seed keeps it), + a small regulariser on p and p'';
+- constraints, at the constraint samples: the upper body's torques by free-flyer RNEA with the
+  pelvis and the legs moving; the ZMP of the whole body inside the soles' hull shrunk by
+  `zmp_margin_m` (rows linear in the floor wrench, bench.wholebody.ZmpRows) and a vertical floor
+  force >= `min_normal_share` x the weight; the legs' positions and velocities; the upper body's
+  speeds and positions through the spline's control polygons (exact, as `alm`); the pelvis in a box.
+- derivatives: pinocchio's free-flyer RNEA derivatives chained through the legs' K and the spline
+  basis (`gradient="fd"`: the same rows by forward differences). Gauss-Newton: the terms of the legs'
+  speed and acceleration that come from K changing with p (products of K's derivative with the
+  pelvis' own speed and acceleration, a few cm/s) are left out of the Jacobian, not of the rows.
+- certification: bench.wholebodycheck at 1 kHz (every joint's position, velocity and torque, the
+  legs' with the floor's corner forces; the ZMP margin >= `zmp_check_margin_m`); violations add
+  their times to the constraint grid and the solve resumes, as `alm` does. `ok` only when certified.
+
+The motion's joints are the upper body's (so every replay plays it); the file also holds
+`leg_joint_names` [L], `legs_q`, `legs_qd`, `legs_qdd`, `legs_tau` [T, L], `pelvis_offset`,
+`pelvis_offset_d`, `pelvis_offset_dd` [T, 3] (world, from the standing pelvis), `pelvis_pos` [T, 3]
+and `pelvis_quat_wxyz` [T, 4] at `times`, and the exact pelvis spline (`pelvis_spline_knots`,
+`pelvis_spline_coefs` [n, 3], degree `spline_degree`). `planned_legs` samples them at any times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import BSpline
+from scipy.linalg import cho_solve_banded, cholesky_banded
+
+from bench import bspline
+from bench.balance import LegMotion
+from bench.errors import BadInput
+from bench.motion import Motion
+from bench.problem import Problem
+from bench.retime import retime
+from bench.robots import load_robot
+from bench.wholebody import StandingBody, ZmpRows, sample_pelvis, shrunk_edges
+from bench.wholebodycheck import check_whole_body
+from methods import MethodResult, alm
+
+CERTIFY_TOL = alm.CERTIFY_TOL
+CERTIFY_Q_TOL = alm.CERTIFY_Q_TOL
+MAX_FOOT_ERROR = 1e-6  # m / rad the legs' inverse kinematics may leave at a check sample
+
+
+@dataclass(frozen=True)
+class Config(alm.Config):
+    zmp_margin_m: float = 0.015  # the solver keeps the ZMP this far inside the soles' hull
+    zmp_check_margin_m: float = 0.010  # and certifies at least this margin at every 1 kHz sample
+    min_normal_share: float = 0.2  # floor's vertical force >= this x the weight
+    zmp_scale_m: float = 0.05  # normalisation of the ZMP rows (a row of 1 is this far outside)
+    pelvis_z_weight: float = 10.0  # per m^2 (as sigma): tracking of the human's vertical pelvis motion
+    pelvis_weight: float = 1.0  # per m^2: mean |p|^2, keeps the pelvis home where balance allows
+    pelvis_accel_weight: float = 1e-4  # per (m/s^2)^2: mean |p''|^2
+    pelvis_box_m: float = 0.15  # |p_x|, |p_y|, |p_z| bound on the pelvis coefficients
+    max_refinements: int = 6
+
+
+class _Rows:
+    """The constraint rows at the samples, from the raw quantities h = [tau_up (J), floor wrench
+    (6), q_legs (L), qd_legs (L)]: every group is linear in h (`R`, one row per quantity)."""
+
+    def __init__(self, body: StandingBody, robot, cfg: Config, tau_lim: np.ndarray):
+        self.zrows: ZmpRows = shrunk_edges(body.hull, cfg.zmp_margin_m)
+        self.zs = body.weight * cfg.zmp_scale_m
+        self.W, self.share = body.weight, cfg.min_normal_share
+        lim = robot.full_limits
+        legs = [robot.joint_names.index(j) for j in robot.leg_joint_names]
+        self.leg_lo = lim.q_min[legs] + cfg.q_margin_rad
+        self.leg_hi = lim.q_max[legs] - cfg.q_margin_rad
+        self.leg_qd = cfg.margin * lim.qd_max[legs]
+        self.tau_lim = tau_lim
+        J, L, E = len(tau_lim), len(legs), len(self.zrows.b)
+        self.J, self.L = J, L
+        self.nh = J + 6 + 2 * L
+        R = np.zeros((J + E + 1 + 2 * L, self.nh))
+        R[:J, :J] = np.diag(1 / tau_lim)
+        R[J : J + E, J : J + 6] = self.zrows.jacobian() / self.zs
+        R[J + E, J + 2] = -1 / self.W
+        R[J + E + 1 : J + E + 1 + L, J + 6 : J + 6 + L] = np.eye(L)
+        R[J + E + 1 + L :, J + 6 + L :] = np.diag(1 / self.leg_qd)
+        self.R = R
+        self.sizes = (J, E, 1, L, L)
+
+    def groups(self, h: np.ndarray) -> list[np.ndarray]:
+        J, L = self.J, self.L
+        t = h[:, :J] / self.tau_lim
+        w = h[:, J : J + 6]
+        q = h[:, J + 6 : J + 6 + L]
+        v = h[:, J + 6 + L :] / self.leg_qd
+        return [
+            np.stack([t - 1, -t - 1]),
+            (self.zrows.values(w) / self.zs)[None],
+            ((self.share * self.W - w[:, 2:3]) / self.W)[None],
+            np.stack([q - self.leg_hi, self.leg_lo - q]),
+            np.stack([v - 1, -v - 1]),
+        ]
+
+    def h_gradient(self, phi: list[np.ndarray], rho: float) -> np.ndarray:
+        """d (rho/2 sum phi^2) / d h: [n, nh]."""
+        per_row = [rho * (p[0] - p[1]) if len(p) == 2 else rho * p[0] for p in phi]
+        return np.concatenate(per_row, axis=1) @ self.R
+
+    def near(self, g: list[np.ndarray], lam: list[np.ndarray], rho: float, d: float) -> np.ndarray:
+        """[n, n_rows] rows within `d` of becoming active (either side)."""
+        return np.concatenate([(gi + li / rho > -d).any(axis=0) for gi, li in zip(g, lam, strict=True)], axis=1)
+
+
+class _Solver:
+    """The whole-body problem on one spline basis (the interface alm._inner / alm._alm use:
+    evaluate, band, ab_const, ab_metric, lo_x, hi_x)."""
+
+    def __init__(self, problem: Problem, robot, cfg: Config, knots, frame_times, cons_times, lo, hi):
+        self.p, self.cfg, self.robot = problem, cfg, robot
+        self.model, self.data = problem.model, problem.model.createData()
+        self.J = J = problem.n_joints
+        self.nJ = nJ = J + 3
+        self.body = body = StandingBody(robot)
+        wb = body.wb
+        self.up_v = wb.upper_v
+        self.tau_lim = cfg.margin * problem.limits.tau_max
+        self.rows = _Rows(body, robot, cfg, self.tau_lim)
+        self.knots = knots
+        self.nc = bspline.n_coefficients(knots)
+        self.band = bspline.BandAssembler(self.nc, nJ)
+        self.fids = [self.model.getFrameId(f) for f in problem.keypoint_frames]
+        self.kin = alm.BatchKinematics.make(self.model, self.fids)
+        self.N = problem.n_frames
+        self.frames = bspline.basis(knots, frame_times)
+        self.kron_w = self.band.kron_weights(self.frames.span, self.frames.b)
+        self.reg = bspline.basis(knots, cons_times)
+        self.dcoef, _ = bspline.derivative_coefficients(knots)
+        self.qd_lim = cfg.margin * problem.limits.qd_max
+        z = problem.pelvis_z_ref if problem.pelvis_z_ref is not None else np.zeros(self.N)
+        self.z_ref = np.clip(z, -cfg.pelvis_box_m, cfg.pelvis_box_m)
+        self.w_track, self.w_kp = 1.0 / self.N, problem.sigma / self.N
+        self.w_z = cfg.pelvis_z_weight / self.N
+        nr = len(cons_times)
+        self.w_acc, self.w_p, self.w_pacc = cfg.accel_weight / nr, cfg.pelvis_weight / nr, cfg.pelvis_accel_weight / nr
+        self._hessians(problem, nr)
+        pb = cfg.pelvis_box_m
+        lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, pb]
+        nfree = self.nc - 2 * bspline.N_FIXED
+        self.lo_x, self.hi_x = np.tile(lo_c, nfree), np.tile(hi_c, nfree)
+        self.start, self.end = np.r_[problem.q_start, 0, 0, 0], np.r_[problem.q_end, 0, 0, 0]
+        self.set_constraint_times(cons_times)
+        self.stats = {"rnea": 0, "rnea_derivatives": 0, "leg_ik": 0, "fd_rows": 0}
+
+    def _hessians(self, problem: Problem, nr: int) -> None:
+        """The objective's constant Hessian and the LM metric (torque change per upper-body
+        acceleration, ZMP change per pelvis acceleration by the cart-table model)."""
+        J, f, r = self.J, self.frames, self.reg
+        wf = np.zeros((len(f.times), self.nJ))
+        wf[:, :J], wf[:, J + 2] = 2 * self.w_track, 2 * self.w_z
+        wacc = np.r_[np.full(J, 2 * self.w_acc), np.full(3, 2 * self.w_pacc)]
+        wpos = np.r_[np.zeros(J), np.full(3, 2 * self.w_p)]
+        self.ab_const = self.band.zeros()
+        self.band.add_kron_diag(self.ab_const, f.span, f.b, wf)
+        self.band.add_kron_diag(self.ab_const, r.span, r.bdd, np.tile(wacc, (len(r.times), 1)))
+        self.band.add_kron_diag(self.ab_const, r.span, r.b, np.tile(wpos, (len(r.times), 1)))
+        Mrest = pin.crba(self.model, self.data, problem.q_start)
+        cart = self.body.com_height / 9.81 / self.cfg.zmp_scale_m
+        wt = np.r_[(np.diag(Mrest) / self.tau_lim) ** 2, np.full(3, cart**2)] / nr
+        ab_t = self.band.zeros()
+        self.band.add_kron_diag(ab_t, r.span, r.bdd, np.tile(wt, (len(r.times), 1)))
+        self.ab_metric = self.band.free(ab_t)
+
+    def set_constraint_times(self, times):
+        self.cons = bspline.basis(self.knots, np.sort(times))
+        self.legs_cache = None
+
+    def coefs(self, x):
+        return bspline.rest_coefficients(x, self.start, self.end)
+
+    # --- the samples' whole-body state ----------------------------------------------------
+    def state(self, C):
+        """Splines at the constraint samples -> (up, pelvis, legs, Q, V, A, tau, h)."""
+        c, J, b = self.cons, self.J, self.body
+        zs = [bspline.evaluate(c, C, nu) for nu in range(3)]
+        up = tuple(z[:, :J] for z in zs)
+        pel = tuple(z[:, J:] for z in zs)
+        legs = b.legs(*pel, q_init=self.legs_cache)
+        self.legs_cache = legs.q
+        Q, V, A = self._full(up, pel, legs)
+        tau, wrench = b.inverse_dynamics(Q, V, A)
+        self.stats["rnea"] += len(Q)
+        self.stats["leg_ik"] += len(Q)
+        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd], axis=1)
+        return zs, legs, Q, V, A, tau, h
+
+    def _full(self, up, pel, legs):
+        return self.body.states(up, pel, legs)
+
+    def h_derivatives(self, rows, Q, V, A, tau, legs, zs):
+        """dh / d(z, z', z'') at the samples `rows`: three [n, nh, nJ] arrays."""
+        if self.cfg.gradient == "fd":
+            return self._h_derivatives_fd(rows, zs)
+        b, wb, J, L = self.body, self.body.wb, self.J, self.rows.L
+        m, d = b.model, b.model.createData()
+        n = len(rows)
+        out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
+        Xf = np.zeros((6, 6))
+        Xf[:3, :3] = Xf[3:, 3:] = b.R
+        for i, k in enumerate(rows):
+            dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
+            dq, dv, da = (np.array(x) for x in (dq, dv, da))
+            da = np.triu(da) + np.triu(da, 1).T  # pinocchio fills the upper triangle of M
+            P = np.zeros((m.nv, self.nJ))
+            P[self.up_v, np.arange(J)] = 1.0
+            P[:3, J:] = b.R.T
+            P[wb.legs_v, J:] = legs.K[k]
+            Xf[3:, :3] = pin.skew(Q[k, :3]) @ b.R
+            f_world = b.R @ tau[k, :3]
+            for nu, D in enumerate((dq, dv, da)):
+                DP = D @ P
+                out[nu][i, :J] = DP[self.up_v]
+                out[nu][i, J : J + 6] = Xf @ DP[:6]
+            out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
+            out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
+            out[1][i, J + 6 + L :, J:] = legs.K[k]
+        self.stats["rnea_derivatives"] += n
+        return out
+
+    def h_at(self, z0, z1, z2, q_init=None):
+        """h of single samples from the splines' values z0, z1, z2 [n, nJ] (the finite-difference
+        reference: legs by inverse kinematics, exact)."""
+        J = self.J
+        legs = self.body.legs(z0[:, J:], z1[:, J:], z2[:, J:], q_init=q_init)
+        Q, V, A = self._full((z0[:, :J], z1[:, :J], z2[:, :J]), (z0[:, J:], z1[:, J:], z2[:, J:]), legs)
+        tau, wrench = self.body.inverse_dynamics(Q, V, A)
+        return np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd], axis=1)
+
+    def _h_derivatives_fd(self, rows, zs):
+        eps = self.cfg.fd_step
+        n = len(rows)
+        base = [z[rows] for z in zs]
+        h0 = self.h_at(*base)
+        out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
+        for nu in range(3):
+            for j in range(self.nJ):
+                zz = [z.copy() for z in base]
+                zz[nu][:, j] += eps
+                out[nu][:, :, j] = (self.h_at(*zz) - h0) / eps
+        self.stats["fd_rows"] += n * (3 * self.nJ + 1)
+        return out
+
+    # --- the merit -------------------------------------------------------------------------
+    def keypoints(self, qf, jac):
+        P, Jp = self.kin(qf, jac and self.cfg.gradient != "fd")
+        if jac and self.cfg.gradient == "fd":  # forward differences of the same kinematics
+            Jp = np.empty((len(qf), P.shape[1] * 3, self.J))
+            qh, eps = qf.copy(), self.cfg.fd_step
+            for j in range(self.J):
+                qh[:, j] += eps
+                Jp[:, :, j] = ((self.kin(qh, False)[0] - P) / eps).reshape(len(qf), -1)
+                qh[:, j] = qf[:, j]
+        return P, Jp
+
+    def constraints(self, x, C, h):
+        J = self.J
+        v = self.dcoef[:, None] * np.diff(C[:, :J], axis=0) / self.qd_lim
+        g = self.rows.groups(h)
+        return [*g, np.stack([v - 1, -v - 1]), np.stack([x - self.hi_x, self.lo_x - x])]
+
+    def evaluate(self, x, lam, rho, need_grad: bool):
+        C = self.coefs(x)
+        f, J = self.frames, self.J
+        qf = bspline.evaluate(f, C)
+        rq = qf[:, :J] - self.p.q_ref
+        rz = qf[:, J + 2] - self.z_ref
+        P, Jp = self.keypoints(np.ascontiguousarray(qf[:, :J]), need_grad)
+        rp = (P - self.p.keypoints_ref).reshape(len(qf), -1)
+        zr = [bspline.evaluate(self.reg, C, nu) for nu in (0, 2)]
+        zs, legs, Q, V, A, tau, h = self.state(C)
+        g = self.constraints(x, C, h)
+        phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
+        L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2) + self.w_z * np.sum(rz**2)
+        reg = self.w_acc * np.sum(zr[1][:, :J] ** 2) + self.w_pacc * np.sum(zr[1][:, J:] ** 2)
+        reg += self.w_p * np.sum(zr[0][:, J:] ** 2)
+        merit = L + reg + 0.5 * rho * sum(np.sum(p**2) for p in phi)
+        if not need_grad:
+            return merit, L, g
+        grad, ab = self._objective_grad(C, rq, rz, rp, Jp, zr)
+        self._constraint_terms(grad, ab, g, lam, rho, phi, (zs, legs, Q, V, A, tau))
+        grad_free = grad[bspline.N_FIXED : -bspline.N_FIXED].reshape(-1) + rho * (phi[-1][0] - phi[-1][1])
+        ab_free = self.band.free(ab)
+        d = self.cfg.near_active
+        ab_free[0] += rho * ((g[-1][0] + lam[-1][0] / rho > -d) | (g[-1][1] + lam[-1][1] / rho > -d))
+        return merit, L, g, grad_free, ab_free
+
+    def _objective_grad(self, C, rq, rz, rp, Jp, zr):
+        f, J = self.frames, self.J
+        res = np.zeros((len(rq), self.nJ))
+        res[:, :J] = 2 * self.w_track * rq + np.einsum("nij,ni->nj", Jp, 2 * self.w_kp * rp)
+        res[:, J + 2] = 2 * self.w_z * rz
+        grad = f.matrices[0].T @ res
+        acc = zr[1].copy()
+        acc[:, :J] *= 2 * self.w_acc
+        acc[:, J:] *= 2 * self.w_pacc
+        grad += self.reg.matrices[2].T @ acc
+        pos = np.zeros_like(zr[0])
+        pos[:, J:] = 2 * self.w_p * zr[0][:, J:]
+        grad += self.reg.matrices[0].T @ pos
+        ab = self.ab_const.copy()
+        jtj = np.zeros((len(rq), self.nJ, self.nJ))
+        jtj[:, :J, :J] = np.matmul(Jp.transpose(0, 2, 1), Jp) * (2 * self.w_kp)
+        self.band.add_kron(ab, f.span, f.b, jtj, self.kron_w)
+        return grad, ab
+
+    def _constraint_terms(self, grad, ab, g, lam, rho, phi, st):
+        zs, legs, Q, V, A, tau = st
+        c, J, nJ = self.cons, self.J, self.nJ
+        ns = len(self.rows.sizes)
+        near = self.rows.near(g[:ns], lam[:ns], rho, self.cfg.near_active)  # [n, n_rows]
+        samples = np.flatnonzero(near.any(axis=1))
+        if len(samples):
+            D = self.h_derivatives(samples, Q, V, A, tau, legs, zs)
+            wh = self.rows.h_gradient([p[:, samples] for p in phi[:ns]], rho)  # [n, nh]
+            sub = [mat[samples] for mat in c.matrices]
+            for nu in range(3):
+                grad += sub[nu].T @ np.einsum("nhj,nh->nj", D[nu], wh)
+            # Gauss-Newton rows of the near-active (sample, row) pairs, x sqrt(rho)
+            R = self.rows.R
+            si, ri = np.nonzero(near[samples])
+            G = sum(
+                np.einsum("nh,nhj->nj", R[ri], D[nu][si])[:, None, :] * bas[samples][si][:, :, None]
+                for nu, bas in enumerate((c.b, c.bd, c.bdd))
+            ).reshape(len(si), -1) * np.sqrt(rho)
+            iv, blk = bspline.grouped_products_compact(c.span[samples][si], G, G)
+            self.band.add(ab, blk, "rasb", iv)
+        # upper-body speeds: the derivative spline's control polygon (exact bound, as alm)
+        ph_v = phi[ns]
+        w_v = rho * (ph_v[0] - ph_v[1]) / self.qd_lim
+        dv = self.dcoef[:, None] * w_v
+        grad[1:, :J] += dv
+        grad[:-1, :J] -= dv
+        act = (g[ns][0] + lam[ns][0] / rho > -self.cfg.near_active) | (
+            g[ns][1] + lam[ns][1] / rho > -self.cfg.near_active
+        )
+        hv = np.zeros((self.nc - 1, nJ))
+        hv[:, :J] = (act * (rho / self.qd_lim**2)) * self.dcoef[:, None] ** 2
+        ab[0, nJ:] += hv.reshape(-1)
+        ab[0, :-nJ] += hv.reshape(-1)
+        ab[nJ, :-nJ] -= hv.reshape(-1)
+
+
+def _certify(robot, motion: Motion, pelvis: BSpline, cfg: Config) -> tuple[dict, Any]:
+    chk, samples = check_whole_body(robot, motion, pelvis, cfg.check_rate_hz)
+    res = {"checker": "bench.wholebodycheck.check_whole_body", **chk.as_dict()}
+    res["passed"] = bool(
+        chk.max_torque_ratio <= CERTIFY_TOL
+        and chk.max_velocity_ratio <= CERTIFY_TOL
+        and chk.max_position_violation_rad <= CERTIFY_Q_TOL
+        and chk.zmp_min_margin_m >= cfg.zmp_check_margin_m
+        and chk.min_normal_share > 0.0
+        and chk.foot_error_max <= MAX_FOOT_ERROR
+    )
+    return res, samples
+
+
+def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
+    """Local worst samples of every check the 1 kHz pass failed: ZMP margin under the certified
+    one, a torque or leg speed over its limit."""
+    lim = robot.full_limits
+    bad = [cfg.zmp_check_margin_m - samples.zmp_margin_m]
+    bad += list((np.abs(samples.tau) / lim.tau_max - 1.0).T)
+    bad += list((np.abs(samples.qd) / lim.qd_max - 1.0).T)
+    out = []
+    for r in bad:
+        if not (r > 0).any():
+            continue
+        peak = np.zeros(len(r), bool)
+        peak[1:-1] = (r[1:-1] >= r[:-2]) & (r[1:-1] >= r[2:])
+        peak[[0, -1]] = True
+        out.append(samples.times[(r > 0) & peak])
+    return np.unique(np.concatenate(out)) if out else np.array([])
+
+
+def _setup(problem: Problem, robot, cfg: Config, q_clip, frame_times, lead_out):
+    lim = problem.limits
+    t_end = float(frame_times[-1] + lead_out)
+    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
+    m_int = bspline.n_intervals(knots)
+    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
+    lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
+    hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
+    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, np.minimum(lo, hi), np.maximum(lo, hi))
+    # initial guess: the quadratic part of the objective's minimum (q_c clipped, the pelvis at the
+    # human's height), with alm's ridge; the ALM then moves the pelvis where balance needs it
+    J, nfix = problem.n_joints, bspline.N_FIXED * solver.nJ
+    c0 = np.zeros((solver.nc, solver.nJ))
+    c0[: bspline.N_FIXED], c0[-bspline.N_FIXED :] = solver.start, solver.end
+    fm, rm = solver.frames.matrices[0], solver.reg.matrices[2]
+    target = np.zeros((problem.n_frames, solver.nJ))
+    target[:, :J] = np.clip(q_clip, solver.lo_x[:J], solver.hi_x[:J])
+    target[:, J + 2] = solver.z_ref
+    wt = np.r_[np.full(J, 2 * solver.w_track), 0.0, 0.0, 2 * solver.w_z]
+    wa = np.r_[np.full(J, 2 * solver.w_acc), np.full(3, 2 * solver.w_pacc)]
+    rhs = fm.T @ (wt * (target - fm @ c0)) - rm.T @ (wa * (rm @ c0))
+    ab0 = solver.band.free(solver.ab_const)
+    ab0[0] += 1e-10
+    x = cho_solve_banded((cholesky_banded(ab0, lower=True), True), rhs.reshape(-1)[nfix:-nfix])
+    return solver, np.clip(x, solver.lo_x, solver.hi_x), knots, t_end
+
+
+def _time_axis(problem: Problem, cfg: Config):
+    """Algorithm 1 (as alm) on q_c clipped to the bounds, the lead-in and lead-out."""
+    lim = problem.limits
+    q_clip = np.clip(problem.q_ref, lim.q_min, lim.q_max)
+    rt = retime(q_clip, problem.fps, lim.qd_max, cfg.retime_safety)
+    if cfg.lead_s is None:
+        lead_in = alm.lead_time(problem.q_start, q_clip[0], lim.qd_max, cfg.lead_min_s)
+        lead_out = alm.lead_time(q_clip[-1], problem.q_end, lim.qd_max, cfg.lead_min_s)
+    else:
+        lead_in = lead_out = float(cfg.lead_s)
+    return q_clip, rt, lead_in + cfg.time_scale * rt.times, lead_in, lead_out
+
+
+def _solve(problem: Problem, cfg: Config) -> MethodResult:
+    t0 = time.perf_counter()
+    robot = load_robot(problem.robot)
+    if tuple(problem.joint_names) != tuple(robot.upper_joint_names):
+        raise BadInput(f"alm_zmp: the problem's joints are not {robot.name}'s upper body")
+    log: dict = {"gradient": cfg.gradient}
+    q_clip, rt, frame_times, lead_in, lead_out = _time_axis(problem, cfg)
+    solver, x, knots, t_end = _setup(problem, robot, cfg, q_clip, frame_times, lead_out)
+    if solver.kin is None:
+        raise BadInput("alm_zmp: the upper body must be made of revolute X/Y/Z joints")
+    ns = len(solver.rows.sizes)
+
+    def zeros_lam():
+        return [np.zeros_like(gi) for gi in solver.evaluate(x, [0] * (ns + 2), cfg.sigma0, False)[2]]
+
+    lam, rho = zeros_lam(), cfg.sigma0
+    outer_log, refinements, inner_total = [], [], 0
+    for ref in range(cfg.max_refinements + 1):
+        out = alm._alm(solver, x, lam, rho, cfg, outer_log, ref)
+        x, lam, rho = out.x, list(out.lam), out.rho
+        inner_total += out.inner
+        x = np.clip(
+            x,
+            np.tile(np.r_[problem.limits.q_min, -np.inf, -np.inf, -np.inf], len(x) // solver.nJ),
+            np.tile(np.r_[problem.limits.q_max, np.inf, np.inf, np.inf], len(x) // solver.nJ),
+        )
+        motion, pelvis = _plan(problem, solver, x, knots, frame_times)
+        cert, samples = _certify(robot, motion, pelvis, cfg)
+        new_times = _violating_times(samples, robot, cfg) if (out.converged and not cert["passed"]) else np.array([])
+        new_times = _densify(new_times, knots, t_end)
+        refinements.append(
+            {
+                "constraint_samples": len(solver.cons.times),
+                "converged": out.converged,
+                "zmp_min_margin_m": cert["zmp_min_margin_m"],
+                "max_torque_ratio": cert["max_torque_ratio"],
+                "violating_peaks": len(new_times),
+            }
+        )
+        if cert["passed"] or not out.converged or len(new_times) == 0 or ref == cfg.max_refinements:
+            break
+        old = solver.cons.times
+        merged = np.concatenate([old, new_times])
+        order = np.argsort(merged, kind="stable")
+        solver.set_constraint_times(merged)
+        rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
+        lam = [alm._extend(li, order, len(old)) for li in lam[:ns]] + lam[ns:]
+    log.update(_log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0))
+    motion = _with_legs(motion, pelvis, robot, solver, cert)
+    return _status(problem, motion, cert, inner_total, t0, log, len(outer_log))
+
+
+def _densify(new_times, knots, t_end):
+    """The violating times and their knot intervals at 8 samples each (one round per region)."""
+    if not len(new_times):
+        return new_times
+    h = knots[bspline.DEGREE + 1] - knots[bspline.DEGREE]
+    m0 = np.floor(new_times / h)
+    dense = (np.unique(m0)[:, None] + np.linspace(0, 1, 9)[None, :-1]).ravel() * h
+    return np.unique(np.concatenate([new_times, dense[(dense > 0) & (dense < t_end)]]))
+
+
+def _plan(problem: Problem, solver: _Solver, x, knots, frame_times) -> tuple[Motion, BSpline]:
+    C = solver.coefs(x)
+    J = problem.n_joints
+    motion = Motion(
+        joint_names=tuple(problem.joint_names),
+        spline=bspline.spline(knots, C[:, :J]),
+        interpolation="quartic B-spline, uniform knots (ALM with the pelvis and the ZMP, alm_zmp)",
+        frame_times=frame_times,
+        robot=problem.robot,
+        method="alm_zmp",
+        clip=problem.clip,
+    )
+    return motion, bspline.spline(knots, C[:, J:])
+
+
+def _with_legs(motion: Motion, pelvis: BSpline, robot, solver: _Solver, cert: dict) -> Motion:
+    """The motion with the file's whole-body arrays (see the module docstring) at its frame times."""
+    t = np.asarray(motion.frame_times, float)
+    lm = planned_legs(robot, pelvis, t)
+    body = solver.body
+    s = motion.sample(t)
+    Q, V, A = body.states((s.q, s.qd, s.qdd), (lm.offset, lm.offset_d, lm.offset_dd), lm_state(lm))
+    tau, _ = body.inverse_dynamics(Q, V, A)
+    quat = pin.Quaternion(body.R).coeffs()  # xyzw
+    extras = {
+        "leg_joint_names": np.array(robot.leg_joint_names, dtype=np.str_),
+        "legs_q": lm.q,
+        "legs_qd": lm.qd,
+        "legs_qdd": lm.qdd,
+        "legs_tau": body.leg_torques(Q, tau),
+        "pelvis_offset": lm.offset,
+        "pelvis_offset_d": lm.offset_d,
+        "pelvis_offset_dd": lm.offset_dd,
+        "pelvis_pos": body.base0[None, :] + lm.offset,
+        "pelvis_quat_wxyz": np.tile(np.r_[quat[3], quat[:3]], (len(t), 1)),
+        "pelvis_spline_knots": pelvis.t,
+        "pelvis_spline_coefs": pelvis.c,
+    }
+    meta = {
+        "solver": "alm_zmp",
+        "whole_body_check": cert,
+        "time_stretch": motion.duration_s / max(solver.p.duration_s, 1e-9),
+    }
+    return dataclasses.replace(motion, extras=extras, meta=meta)
+
+
+def lm_state(lm: LegMotion):
+    from bench.wholebody import LegState
+
+    return LegState(lm.q, lm.qd, lm.qdd, None, None)
+
+
+def planned_legs(robot, pelvis: BSpline, times: np.ndarray) -> LegMotion:
+    """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
+    input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
+    body = StandingBody(robot)
+    pel = sample_pelvis(pelvis, times)
+    legs = body.legs(*pel)
+    return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
+
+
+def legs_from_file(robot, raw: dict) -> Any:
+    """A function times -> LegMotion for a motion file `raw` (load_motion's arrays) that holds a
+    pelvis spline, else None (an upper-body plan: legs at standing)."""
+    if "pelvis_spline_knots" not in raw:
+        return None
+    pelvis = BSpline(
+        raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
+    )
+    return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
+
+
+def _log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0) -> dict:
+    return {
+        "frame_times": frame_times.tolist(),
+        "algorithm1_stretch": rt.time_stretch,
+        "lead_in_s": lead_in,
+        "lead_out_s": lead_out,
+        "knots": len(solver.knots),
+        "free_coefficients": int((solver.nc - 2 * bspline.N_FIXED) * solver.nJ),
+        "constraint_samples": len(solver.cons.times),
+        "outer": outer_log,
+        "refinements": refinements,
+        "certification": cert,
+        "pinocchio_calls": dict(solver.stats),
+        "timings_s": {"total": time.perf_counter() - t0},
+    }
+
+
+def _status(problem, motion, cert, iterations, t0, log, n_outer) -> MethodResult:
+    elapsed = time.perf_counter() - t0
+    if cert["passed"]:
+        return MethodResult("ok", motion, iterations, elapsed, "", log)
+    why = []
+    if cert["zmp_min_margin_m"] < log.get("zmp_check_margin_m", 0.0) or cert["zmp_min_margin_m"] < 0.010:
+        why.append(f"ZMP margin {cert['zmp_min_margin_m'] * 1000:.1f} mm at t = {cert['zmp_worst_time_s']:.2f} s")
+    if cert["max_torque_ratio"] > CERTIFY_TOL:
+        why.append(f"torque of {cert['worst_torque_joint']} x{cert['max_torque_ratio']:.3f}")
+    if cert["max_velocity_ratio"] > CERTIFY_TOL:
+        why.append(f"velocity of {cert['worst_velocity_joint']} x{cert['max_velocity_ratio']:.3f}")
+    if cert["max_position_violation_rad"] > CERTIFY_Q_TOL:
+        why.append(f"position of {cert['worst_position_joint']} {cert['max_position_violation_rad']:.2g} rad out")
+    if cert["foot_error_max"] > MAX_FOOT_ERROR:
+        why.append(f"legs cannot keep the feet in place (error {cert['foot_error_max']:.2g})")
+    msg = "not certified: " + ", ".join(why or ["see the log"]) + f" after {n_outer} ALM iterations"
+    return MethodResult("not_converged", motion, iterations, elapsed, msg, log)
+
+
+def retarget(problem: Problem, config: Config) -> MethodResult:
+    """Solve, one BLAS thread (as alm); a solve whose torque or ZMP is not met on the Algorithm-1
+    time axis is retried slower (time axis x slowdown_factor): inertial torques and the ZMP's
+    dynamic part fall with the square of the stretch."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        result = _solve(problem, config)
+        tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
+        cfg, t_total = config, result.solve_time_s
+        for _ in range(config.slowdown_retries):
+            if result.status == "ok":
+                break
+            cfg = dataclasses.replace(cfg, time_scale=cfg.time_scale * cfg.slowdown_factor)
+            result = _solve(problem, cfg)
+            t_total += result.solve_time_s
+            tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
+    result.log["slowdown_tries"] = tries
+    return result._replace(solve_time_s=t_total, iterations=sum(t["iterations"] for t in tries))
+
+
+class _AlmZmp:
+    name = "alm_zmp"
+    description = "alm with the legs, the pelvis and the whole-body ZMP inside the problem (1 kHz whole-body check)"
+    tags = ("optimisation", "torque-limits", "velocity-limits", "retiming", "zmp", "whole-body")
+    Config = Config
+
+    def retarget(self, problem: Problem, config: Config) -> MethodResult:
+        return retarget(problem, config)
+
+
+METHOD = _AlmZmp()
