@@ -86,7 +86,14 @@ class StandingBody:
         self.edges = pyramid_edges(0.8 * float(robot.spec.mujoco.friction[0]))
         self.corners = [np.asarray(s.corners, float) for s in robot.soles]
 
-    def legs(self, offset: np.ndarray, vel: np.ndarray, acc: np.ndarray, q_init: np.ndarray | None = None) -> LegState:
+    def legs(
+        self,
+        offset: np.ndarray,
+        vel: np.ndarray,
+        acc: np.ndarray,
+        q_init: np.ndarray | None = None,
+        tol: float = IK_TOL,
+    ) -> LegState:
         """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]: the
         inverse kinematics and Jacobians per sample, the small linear solves batched."""
         wb, m, d = self.wb, self.model, self.data
@@ -100,7 +107,7 @@ class StandingBody:
         for k in range(T):
             q = Q[k]
             q[wb.legs_q] = q_init[k] if q_init is not None else q_legs
-            err[k] = self._ik(q)
+            err[k] = self._ik(q, tol)
             q_legs = q[wb.legs_q]
             pin.computeJointJacobians(m, d, q)
             for i, (f, cols) in enumerate(zip(wb.foot_frames, wb.foot_legs_v, strict=True)):
@@ -124,7 +131,7 @@ class StandingBody:
             qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
         return LegState(Q[:, wb.legs_q], qd, qdd, K, err)
 
-    def _ik(self, q: np.ndarray, iterations: int = 8) -> float:
+    def _ik(self, q: np.ndarray, tol: float = IK_TOL, iterations: int = 8) -> float:
         """Gauss-Newton on both feet's 6-D placement errors, in place on q; the error left."""
         wb, m, d = self.wb, self.model, self.data
         worst = np.inf
@@ -135,7 +142,7 @@ class StandingBody:
                 e = pin.log6(d.oMf[f].actInv(target)).vector  # in the foot frame
                 worst = max(worst, float(np.abs(e).max()))
                 steps.append(e)
-            if worst < IK_TOL:
+            if worst < tol:
                 break
             pin.computeJointJacobians(m, d, q)
             for f, cols_q, cols_v, e in zip(wb.foot_frames, wb.foot_legs_q, wb.foot_legs_v, steps, strict=True):

@@ -54,6 +54,7 @@ from methods import MethodResult, alm
 
 CERTIFY_TOL = alm.CERTIFY_TOL
 CERTIFY_Q_TOL = alm.CERTIFY_Q_TOL
+SOLVER_IK_TOL = 1e-8  # inside the solve (the certification solves to bench.wholebody.IK_TOL)
 MAX_FOOT_ERROR = 1e-6  # m / rad the legs' inverse kinematics may leave at a check sample
 
 
@@ -193,8 +194,12 @@ class _Solver:
         zs = [bspline.evaluate(c, C, nu) for nu in range(3)]
         up = tuple(z[:, :J] for z in zs)
         pel = tuple(z[:, J:] for z in zs)
-        legs = b.legs(*pel, q_init=self.legs_cache)
-        self.legs_cache = legs.q
+        q_init = None
+        if self.legs_cache is not None:  # the last legs moved by K (p - p_last): one Newton step away
+            q_last, p_last, K_last = self.legs_cache
+            q_init = q_last + np.einsum("tlc,tc->tl", K_last, pel[0] - p_last)
+        legs = b.legs(*pel, q_init=q_init, tol=SOLVER_IK_TOL)
+        self.legs_cache = (legs.q, pel[0], legs.K)
         Q, V, A = self._full(up, pel, legs)
         tau, wrench = b.inverse_dynamics(Q, V, A)
         self.stats["rnea"] += len(Q)

@@ -1,0 +1,173 @@
+"""methods/alm_zmp.py and bench/wholebody*.py: the whole-body ZMP rows' derivatives against finite
+differences, and a lean the upper body alone would tip over on, which alm_zmp keeps inside."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import methods
+from bench.ik import Keypoints
+from bench.motion import load_motion, save_motion
+from bench.planzmp import plan_zmp
+from bench.problem import Problem
+from bench.robots import load_robot
+from bench.wholebodycheck import check_whole_body
+from methods import alm_zmp
+
+
+def leaning_problem(robot, lean=0.45, arms=-1.4, hold_s=1.0, fps=30.0) -> Problem:
+    """G1 bends forward at the waist with both arms reaching forward (in 0.4 s, then holds)."""
+    names = robot.upper_joint_names
+    rest = np.asarray(robot.upper_rest_q, float)
+    target = rest.copy()
+    target[names.index("waist_pitch_joint")] = lean
+    for side in ("left", "right"):
+        target[names.index(f"{side}_shoulder_pitch_joint")] = arms
+        target[names.index(f"{side}_elbow_joint")] = 0.2
+    t = np.arange(0, hold_s + 1e-9, 1 / fps)
+    s = np.clip(t / (0.4 * hold_s), 0, 1)
+    q = rest + (s * s * (3 - 2 * s))[:, None] * (target - rest)
+    frames = tuple(robot.keypoint_frames[k] for k in ("head", "right_hand", "left_hand"))
+    return Problem(
+        robot=robot.name,
+        clip="lean",
+        model=robot.upper_model,
+        joint_names=tuple(names),
+        limits=robot.limits,
+        times=t,
+        q_ref=q,
+        keypoint_frames=frames,
+        keypoints_ref=Keypoints(robot.upper_model, frames).trajectory(q),
+        sigma=10.0,
+        q_start=q[0],
+        q_end=q[-1],
+    )
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_robot("g1")
+
+
+@pytest.fixture(scope="module")
+def solved(g1):
+    problem = leaning_problem(g1)
+    out = {}
+    for name in ("alm", "alm_zmp"):
+        m = methods.get(name)
+        out[name] = m.retarget(problem, methods.make_config(m, ["knot_dt=0.1"]))
+    return problem, out
+
+
+def _solver(g1):
+    problem = leaning_problem(g1)
+    cfg = alm_zmp.Config(knot_dt=0.1)
+    q_clip, _, frame_times, _, lead_out = alm_zmp._time_axis(problem, cfg)
+    solver, x, _, _ = alm_zmp._setup(problem, g1, cfg, q_clip, frame_times, lead_out)
+    return solver, x
+
+
+def test_zmp_rows_derivatives_equal_finite_differences(g1):
+    """d(ZMP rows, floor force, upper torques)/d(spline value, rate, acceleration) at samples with
+    the pelvis displaced and the upper body moving, against central differences of the same rows
+    computed from scratch (legs by inverse kinematics). With the pelvis at rest the Jacobian is
+    exact; moving, the left-out terms (K's change times the pelvis' speed and acceleration) touch
+    the pelvis' columns only."""
+    solver, _ = _solver(g1)
+    rng = np.random.default_rng(4)
+    J, n = solver.J, 3
+    z0 = np.tile(np.r_[g1.upper_rest_q, 0.0, 0.0, 0.0], (n, 1))
+    z0[:, :J] += 0.2 * rng.standard_normal((n, J))
+    z0[:, J:] = 0.03 * rng.standard_normal((n, 3))
+    z1 = np.c_[2.0 * rng.standard_normal((n, J)), np.zeros((n, 3))]
+    z2 = np.c_[10.0 * rng.standard_normal((n, J)), np.zeros((n, 3))]
+    rows = solver.rows.R
+    nJ = solver.nJ
+
+    def analytic(z0, z1, z2):
+        body = solver.body
+        legs = body.legs(z0[:, J:], z1[:, J:], z2[:, J:])
+        Q, V, A = body.states((z0[:, :J], z1[:, :J], z2[:, :J]), (z0[:, J:], z1[:, J:], z2[:, J:]), legs)
+        tau, _ = body.inverse_dynamics(Q, V, A)
+        D = solver.h_derivatives(np.arange(n), Q, V, A, tau, legs, None)
+        return [np.einsum("rh,nhj->nrj", rows, d) for d in D]
+
+    def numeric(z0, z1, z2, eps=1e-6):
+        out = []
+        for nu in range(3):
+            d = np.empty((n, len(rows), nJ))
+            for j in range(nJ):
+                zp, zm = [z.copy() for z in (z0, z1, z2)], [z.copy() for z in (z0, z1, z2)]
+                zp[nu][:, j] += eps
+                zm[nu][:, j] -= eps
+                d[:, :, j] = (solver.h_at(*zp) - solver.h_at(*zm)) @ rows.T / (2 * eps)
+            out.append(d)
+        return out
+
+    E = len(solver.rows.zrows.b)
+    zmp = slice(J, J + E + 1)  # the ZMP edge rows and the floor force row
+    for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
+        scale = np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-5 * scale
+        assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
+    z1[:, J:] = 0.05 * rng.standard_normal((n, 3))  # the pelvis moving at 5 cm/s
+    z2[:, J:] = 0.5 * rng.standard_normal((n, 3))
+    for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
+        up, pel = (a - b)[:, zmp, :J], (a - b)[:, zmp, J:]
+        assert np.abs(up).max() <= 1e-5 * np.abs(b[:, zmp]).max()  # the upper body's columns stay exact
+        # the pelvis' columns: Gauss-Newton (measured here at 5 cm/s, 0.5 m/s^2: 10 % of the largest
+        # entry for d/dp, 35 % for d/dp'); a known limitation, the certification is exact
+        assert np.abs(pel).max() <= 0.5 * np.abs(b[:, zmp]).max()
+
+
+def test_merit_gradient_equals_finite_differences(g1):
+    """The whole merit (tracking, pelvis terms, active ZMP / torque / leg rows through the spline
+    basis) at the initial guess, whose pelvis is at rest, along random directions."""
+    solver, x = _solver(g1)
+    rho = 1e3
+    g = solver.evaluate(x, [0] * 7, rho, False)[2]
+    lam = [np.abs(gi) * 0 + 1.0 for gi in g]  # every row active
+    _, _, _, grad, _ = solver.evaluate(x, lam, rho, True)
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        d = rng.standard_normal(len(x)) * 1e-3
+        eps = 1e-4
+        fp = solver.evaluate(x + eps * d, lam, rho, False)[0]
+        fm = solver.evaluate(x - eps * d, lam, rho, False)[0]
+        fd = (fp - fm) / (2 * eps)
+        assert abs(fd - grad @ d) <= 1e-4 * abs(fd) + 1e-9
+
+
+def test_a_lean_that_tips_alm_stays_inside_with_alm_zmp(g1, solved):
+    problem, res = solved
+    plan = res["alm"].motion
+    t = np.linspace(plan.t_start, plan.t_end, 800)
+    s = plan.sample(t)
+    assert res["alm"].status == "ok"  # within every joint limit ...
+    assert plan_zmp(g1, t, s.q, s.qd, s.qdd).min_margin_m < -0.05  # ... and its ZMP leaves the soles
+    r = res["alm_zmp"]
+    assert r.status == "ok", r.message
+    pelvis = alm_zmp.BSpline(r.motion.extras["pelvis_spline_knots"], r.motion.extras["pelvis_spline_coefs"], 4)
+    chk, _ = check_whole_body(g1, r.motion, pelvis, 1000.0)  # independent of the solver's rows
+    assert chk.zmp_min_margin_m >= 0.010
+    assert chk.max_torque_ratio <= 1.005 and chk.max_velocity_ratio <= 1.005
+    assert chk.max_position_violation_rad <= 1e-6 and chk.foot_error_max <= 1e-6
+    assert np.abs(r.motion.extras["pelvis_offset"][:, 0]).max() > 0.01  # it balanced by moving the pelvis
+
+
+def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
+    _, res = solved
+    motion = res["alm_zmp"].motion
+    s = motion.sample(motion.frame_times)
+    path = save_motion(tmp_path / "m.npz", motion, np.zeros_like(s.q))
+    _, raw = load_motion(path)
+    L = len(g1.leg_joint_names)
+    T = len(raw["times"])
+    assert tuple(raw["leg_joint_names"]) == g1.leg_joint_names
+    for key, shape in (("legs_q", (T, L)), ("legs_tau", (T, L)), ("pelvis_pos", (T, 3)), ("pelvis_quat_wxyz", (T, 4))):
+        assert raw[key].shape == shape
+    legs = alm_zmp.legs_from_file(g1, raw)(raw["times"])
+    np.testing.assert_allclose(legs.q, raw["legs_q"], atol=1e-8)
+    np.testing.assert_allclose(legs.offset, raw["pelvis_offset"], atol=1e-12)
+    np.testing.assert_allclose(raw["pelvis_quat_wxyz"][0], [1, 0, 0, 0], atol=1e-9)  # upright
