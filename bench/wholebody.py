@@ -35,6 +35,7 @@ class LegState(NamedTuple):
     qdd: np.ndarray
     K: np.ndarray  # [T, L, 3] d q_legs / d pelvis translation (world axes)
     foot_error: np.ndarray  # [T] largest foot pose error left by the inverse kinematics (m or rad)
+    foot_jacobians: tuple | None = None  # per foot [n_feet, T, 6, 6] LOCAL: the base's and the leg's columns
 
 
 class ZmpRows(NamedTuple):
@@ -94,28 +95,29 @@ class StandingBody:
         q_init: np.ndarray | None = None,
         tol: float = IK_TOL,
     ) -> LegState:
-        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]: the
-        inverse kinematics and Jacobians per sample, the small linear solves batched."""
+        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]. The
+        inverse kinematics starts from q_init [T, L], else from the previous sample moved by its K."""
         wb, m, d = self.wb, self.model, self.data
         T, L = len(offset), len(wb.legs_v)
         n_feet = len(wb.foot_frames)
-        Jl, Jb = np.empty((n_feet, T, 6, 6)), np.empty((n_feet, T, 6, 3))
+        Jl, Jb = np.empty((n_feet, T, 6, 6)), np.empty((n_feet, T, 6, 6))
         Q = np.tile(wb.q0, (T, 1))
         Q[:, :3] += offset
+        K = np.empty((T, L, 3))
         err = np.empty(T)
-        q_legs = wb.q0[wb.legs_q].copy()
+        q_legs, K_prev, p_prev = wb.q0[wb.legs_q].copy(), np.zeros((L, 3)), np.zeros(3)
         for k in range(T):
             q = Q[k]
-            q[wb.legs_q] = q_init[k] if q_init is not None else q_legs
-            err[k] = self._ik(q, tol)
-            q_legs = q[wb.legs_q]
-            pin.computeJointJacobians(m, d, q)
-            for i, (f, cols) in enumerate(zip(wb.foot_frames, wb.foot_legs_v, strict=True)):
+            q[wb.legs_q] = q_init[k] if q_init is not None else q_legs + K_prev @ (offset[k] - p_prev)
+            err[k] = self._ik(q, tol)  # leaves the joint Jacobians at q in the data
+            if err[k] > tol:  # a far start (a jump in p): again from the standing legs
+                q[wb.legs_q] = wb.q0[wb.legs_q]
+                err[k] = self._ik(q, tol, iterations=20)
+            for i, (f, cols, pos) in enumerate(zip(wb.foot_frames, wb.foot_legs_v, self.foot_cols, strict=True)):
                 Jf = pin.getFrameJacobian(m, d, f, pin.LOCAL)
-                Jl[i, k], Jb[i, k] = Jf[:, cols], Jf[:, :3] @ self.R.T
-        K = np.empty((T, L, 3))
-        for i, pos in enumerate(self.foot_cols):
-            K[:, pos] = -np.linalg.solve(Jl[i], Jb[i])
+                Jl[i, k], Jb[i, k] = Jf[:, cols], Jf[:, :6]
+                K[k, pos] = -np.linalg.solve(Jl[i, k], Jf[:, :3] @ self.R.T)
+            q_legs, K_prev, p_prev = q[wb.legs_q], K[k], offset[k]
         qd = np.einsum("tlc,tc->tl", K, vel)
         V = np.zeros((T, m.nv))
         V[:, :3], V[:, wb.legs_v] = vel @ self.R, qd
@@ -127,16 +129,18 @@ class StandingBody:
                 drift[i, k] = pin.getFrameAcceleration(m, d, f, pin.LOCAL).vector
         qdd = np.empty((T, L))
         for i, pos in enumerate(self.foot_cols):
-            rhs = -np.einsum("tij,tj->ti", Jb[i], acc) - drift[i]
+            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - drift[i]
             qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
-        return LegState(Q[:, wb.legs_q], qd, qdd, K, err)
+        return LegState(Q[:, wb.legs_q], qd, qdd, K, err, (Jb, Jl))
 
     def _ik(self, q: np.ndarray, tol: float = IK_TOL, iterations: int = 8) -> float:
-        """Gauss-Newton on both feet's 6-D placement errors, in place on q; the error left."""
+        """Gauss-Newton on both feet's 6-D placement errors, in place on q; the error left. The
+        data keeps the joint Jacobians at the final q."""
         wb, m, d = self.wb, self.model, self.data
         worst = np.inf
         for _ in range(iterations):
-            pin.framesForwardKinematics(m, d, q)
+            pin.computeJointJacobians(m, d, q)
+            pin.updateFramePlacements(m, d)
             worst, steps = 0.0, []
             for f, target in zip(wb.foot_frames, self.targets, strict=True):
                 e = pin.log6(d.oMf[f].actInv(target)).vector  # in the foot frame
@@ -144,9 +148,10 @@ class StandingBody:
                 steps.append(e)
             if worst < tol:
                 break
-            pin.computeJointJacobians(m, d, q)
             for f, cols_q, cols_v, e in zip(wb.foot_frames, wb.foot_legs_q, wb.foot_legs_v, steps, strict=True):
                 q[cols_q] += np.linalg.solve(pin.getFrameJacobian(m, d, f, pin.LOCAL)[:, cols_v], e)
+        else:
+            pin.computeJointJacobians(m, d, q)
         return worst
 
     def states(self, up: tuple, pelvis: tuple, legs: LegState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -176,24 +181,30 @@ class StandingBody:
         n = tau[:, 3:6] @ self.R.T + np.cross(Q[:, :3], f)
         return np.concatenate([f, n], axis=1)
 
-    def leg_torques(self, Q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    def leg_torques(self, tau: np.ndarray, legs: LegState) -> np.ndarray:
         """Leg joint torques [T, L]: the RNEA rows minus the floor's push at the sole corners
         (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
-        where a corner would pull)."""
-        m, d, wb = self.model, self.data, self.wb
-        T = len(Q)
-        Jk = np.empty((T, sum(len(c) for c in self.corners), 3, m.nv))
-        for k in range(T):
-            pin.computeJointJacobians(m, d, Q[k])
-            pin.updateFramePlacements(m, d)
-            row = 0
-            for f, cs in zip(wb.foot_frames, self.corners, strict=True):
-                J = pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED)
-                for c in cs:
-                    Jk[k, row] = J[:3] - pin.skew(d.oMf[f].rotation @ c) @ J[3:]
-                    row += 1
-        fk = self._corner_forces(Jk[:, :, :, :6], tau[:, :6])
-        return tau[:, wb.legs_v] - np.einsum("tkil,tki->tl", Jk[:, :, :, wb.legs_v], fk)
+        where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
+        `legs` kept (the feet fixed: their rotations are the standing ones)."""
+        wb = self.wb
+        Jb, Jl = legs.foot_jacobians
+        T = len(tau)
+        gen, leg_rows = [], []
+        for i, (foot, cs) in enumerate(zip(self.targets, self.corners, strict=True)):
+            Rf = foot.rotation
+            lin_b, ang_b = Rf @ Jb[i][:, :3], Rf @ Jb[i][:, 3:]  # LOCAL_WORLD_ALIGNED, [T, 3, 6]
+            lin_l, ang_l = Rf @ Jl[i][:, :3], Rf @ Jl[i][:, 3:]
+            for c in cs:
+                S = pin.skew(Rf @ c)
+                gen.append(lin_b - S @ ang_b)
+                leg_rows.append((i, lin_l - S @ ang_l))
+        gen = np.stack(gen, axis=1)  # [T, K, 3, 6]
+        fk = self._corner_forces(gen, tau[:, :6])
+        out = tau[:, wb.legs_v].copy()
+        for k, (i, Jk) in enumerate(leg_rows):
+            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
+        del T
+        return out
 
     def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
         """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""

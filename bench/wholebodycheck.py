@@ -67,7 +67,7 @@ def sample_whole_body(robot: Any, motion: Motion, pelvis, times: np.ndarray) -> 
     Q, V, A = body.states(up, pel, legs)
     tau, wrench = body.inverse_dynamics(Q, V, A)
     tau_act = tau[:, 6:].copy()
-    tau_act[:, wb.legs_v - 6] = body.leg_torques(Q, tau)
+    tau_act[:, wb.legs_v - 6] = body.leg_torques(tau, legs)
     zmp = body.zmp(wrench)
     share = wrench[:, 2] / body.weight
     margin = hull_margin(np.nan_to_num(zmp), body.hull)

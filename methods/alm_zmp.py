@@ -15,9 +15,9 @@ re-timing, quartic B-splines with rest ends, the augmented Lagrangian's outer an
   force >= `min_normal_share` x the weight; the legs' positions and velocities; the upper body's
   speeds and positions through the spline's control polygons (exact, as `alm`); the pelvis in a box.
 - derivatives: pinocchio's free-flyer RNEA derivatives chained through the legs' K and the spline
-  basis (`gradient="fd"`: the same rows by forward differences). Gauss-Newton: the terms of the legs'
-  speed and acceleration that come from K changing with p (products of K's derivative with the
-  pelvis' own speed and acceleration, a few cm/s) are left out of the Jacobian, not of the rows.
+  basis; the legs' rates' own dependence on p and p' (second-order leg kinematics: K changing with
+  p, the feet's Jdot v) by differences of the leg inverse kinematics along the three pelvis axes
+  at the active samples only (`gradient="fd"`: every column of the rows by forward differences).
 - certification: bench.wholebodycheck at 1 kHz (every joint's position, velocity and torque, the
   legs' with the floor's corner forces; the ZMP margin >= `zmp_check_margin_m`); violations add
   their times to the constraint grid and the solve resumes, as `alm` does. `ok` only when certified.
@@ -67,7 +67,8 @@ class Config(alm.Config):
     pelvis_z_weight: float = 10.0  # per m^2 (as sigma): tracking of the human's vertical pelvis motion
     pelvis_weight: float = 1.0  # per m^2: mean |p|^2, keeps the pelvis home where balance allows
     pelvis_accel_weight: float = 1e-4  # per (m/s^2)^2: mean |p''|^2
-    pelvis_box_m: float = 0.15  # |p_x|, |p_y|, |p_z| bound on the pelvis coefficients
+    pelvis_box_m: float = 0.15  # |p_x|, |p_y| and the drop -p_z: bound on the pelvis coefficients
+    pelvis_rise_m: float = 0.02  # p_z bound upwards (the knees straighten: a singular leg)
     max_refinements: int = 6
 
 
@@ -147,14 +148,14 @@ class _Solver:
         self.dcoef, _ = bspline.derivative_coefficients(knots)
         self.qd_lim = cfg.margin * problem.limits.qd_max
         z = problem.pelvis_z_ref if problem.pelvis_z_ref is not None else np.zeros(self.N)
-        self.z_ref = np.clip(z, -cfg.pelvis_box_m, cfg.pelvis_box_m)
+        self.z_ref = np.clip(z, -cfg.pelvis_box_m, cfg.pelvis_rise_m)
         self.w_track, self.w_kp = 1.0 / self.N, problem.sigma / self.N
         self.w_z = cfg.pelvis_z_weight / self.N
         nr = len(cons_times)
         self.w_acc, self.w_p, self.w_pacc = cfg.accel_weight / nr, cfg.pelvis_weight / nr, cfg.pelvis_accel_weight / nr
         self._hessians(problem, nr)
         pb = cfg.pelvis_box_m
-        lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, pb]
+        lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, cfg.pelvis_rise_m]
         nfree = self.nc - 2 * bspline.N_FIXED
         self.lo_x, self.hi_x = np.tile(lo_c, nfree), np.tile(hi_c, nfree)
         self.start, self.end = np.r_[problem.q_start, 0, 0, 0], np.r_[problem.q_end, 0, 0, 0]
@@ -220,6 +221,8 @@ class _Solver:
         out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
         Xf = np.zeros((6, 6))
         Xf[:3, :3] = Xf[3:, 3:] = b.R
+        dqd_p, dqdd_p, dqdd_pd = self._leg_sensitivities(rows, Q, V, A, legs)
+        lv = wb.legs_v
         for i, k in enumerate(rows):
             dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
             dq, dv, da = (np.array(x) for x in (dq, dv, da))
@@ -230,14 +233,42 @@ class _Solver:
             P[wb.legs_v, J:] = legs.K[k]
             Xf[3:, :3] = pin.skew(Q[k, :3]) @ b.R
             f_world = b.R @ tau[k, :3]
-            for nu, D in enumerate((dq, dv, da)):
-                DP = D @ P
+            DPs = [dq @ P, dv @ P, da @ P]
+            DPs[0][:, J:] += dv[:, lv] @ dqd_p[i] + da[:, lv] @ dqdd_p[i]  # the legs' rates move with p
+            DPs[1][:, J:] += da[:, lv] @ dqdd_pd[i]
+            for nu, DP in enumerate(DPs):
                 out[nu][i, :J] = DP[self.up_v]
                 out[nu][i, J : J + 6] = Xf @ DP[:6]
             out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
             out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
+            out[0][i, J + 6 + L :, J:] = dqd_p[i]
             out[1][i, J + 6 + L :, J:] = legs.K[k]
         self.stats["rnea_derivatives"] += n
+        return out
+
+    def _leg_sensitivities(self, rows, Q, V, A, legs):
+        """d qd_legs / dp, d qdd_legs / dp, d qdd_legs / dp' [n, L, 3] at the samples `rows` (d q_legs
+        / dp = K and d qd_legs / dp' = K are exact already). The p-columns: forward differences of
+        the legs' inverse kinematics along the three axes (second-order kinematics); the
+        p'-columns: central differences, exact (qdd_legs is quadratic in p')."""
+        b = self.body
+        p = Q[rows, :3] - b.wb.q0[:3]
+        pd, pdd = V[rows, :3] @ b.R.T, A[rows, :3] @ b.R.T
+        q0 = legs.q[rows]
+        base = b.legs(p, pd, pdd, q_init=q0, tol=1e-13)
+        eps, h = 1e-6, 0.1
+        n, L = len(rows), base.q.shape[1]
+        out = [np.empty((n, L, 3)) for _ in range(3)]
+        for c in range(3):
+            e = np.zeros(3)
+            e[c] = 1.0
+            lp = b.legs(p + eps * e, pd, pdd, q_init=base.q + eps * base.K[:, :, c], tol=1e-13)
+            out[0][:, :, c] = (lp.qd - base.qd) / eps
+            out[1][:, :, c] = (lp.qdd - base.qdd) / eps
+            up = b.legs(p, pd + h * e, pdd, q_init=base.q, tol=1e-13)
+            dn = b.legs(p, pd - h * e, pdd, q_init=base.q, tol=1e-13)
+            out[2][:, :, c] = (up.qdd - dn.qdd) / (2 * h)
+        self.stats["leg_ik"] += 10 * n
         return out
 
     def h_at(self, z0, z1, z2, q_init=None):
@@ -515,10 +546,12 @@ def _plan(problem: Problem, solver: _Solver, x, knots, frame_times) -> tuple[Mot
 def _with_legs(motion: Motion, pelvis: BSpline, robot, solver: _Solver, cert: dict) -> Motion:
     """The motion with the file's whole-body arrays (see the module docstring) at its frame times."""
     t = np.asarray(motion.frame_times, float)
-    lm = planned_legs(robot, pelvis, t)
     body = solver.body
+    pel = sample_pelvis(pelvis, t)
+    legs = body.legs(*pel)
+    lm = LegMotion(*pel, legs.q, legs.qd, legs.qdd)
     s = motion.sample(t)
-    Q, V, A = body.states((s.q, s.qd, s.qdd), (lm.offset, lm.offset_d, lm.offset_dd), lm_state(lm))
+    Q, V, A = body.states((s.q, s.qd, s.qdd), pel, legs)
     tau, _ = body.inverse_dynamics(Q, V, A)
     quat = pin.Quaternion(body.R).coeffs()  # xyzw
     extras = {
@@ -526,7 +559,7 @@ def _with_legs(motion: Motion, pelvis: BSpline, robot, solver: _Solver, cert: di
         "legs_q": lm.q,
         "legs_qd": lm.qd,
         "legs_qdd": lm.qdd,
-        "legs_tau": body.leg_torques(Q, tau),
+        "legs_tau": body.leg_torques(tau, legs),
         "pelvis_offset": lm.offset,
         "pelvis_offset_d": lm.offset_d,
         "pelvis_offset_dd": lm.offset_dd,
@@ -541,12 +574,6 @@ def _with_legs(motion: Motion, pelvis: BSpline, robot, solver: _Solver, cert: di
         "time_stretch": motion.duration_s / max(solver.p.duration_s, 1e-9),
     }
     return dataclasses.replace(motion, extras=extras, meta=meta)
-
-
-def lm_state(lm: LegMotion):
-    from bench.wholebody import LegState
-
-    return LegState(lm.q, lm.qd, lm.qdd, None, None)
 
 
 def planned_legs(robot, pelvis: BSpline, times: np.ndarray) -> LegMotion:

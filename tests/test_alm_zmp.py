@@ -71,9 +71,7 @@ def _solver(g1):
 def test_zmp_rows_derivatives_equal_finite_differences(g1):
     """d(ZMP rows, floor force, upper torques)/d(spline value, rate, acceleration) at samples with
     the pelvis displaced and the upper body moving, against central differences of the same rows
-    computed from scratch (legs by inverse kinematics). With the pelvis at rest the Jacobian is
-    exact; moving, the left-out terms (K's change times the pelvis' speed and acceleration) touch
-    the pelvis' columns only."""
+    computed from scratch (legs by inverse kinematics), the pelvis at rest and moving."""
     solver, _ = _solver(g1)
     rng = np.random.default_rng(4)
     J, n = solver.J, 3
@@ -111,14 +109,11 @@ def test_zmp_rows_derivatives_equal_finite_differences(g1):
         scale = np.abs(b).max()
         assert np.abs(a - b).max() <= 1e-5 * scale
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
-    z1[:, J:] = 0.05 * rng.standard_normal((n, 3))  # the pelvis moving at 5 cm/s
+    z1[:, J:] = 0.05 * rng.standard_normal((n, 3))  # the pelvis moving at 5 cm/s, 0.5 m/s^2
     z2[:, J:] = 0.5 * rng.standard_normal((n, 3))
     for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
-        up, pel = (a - b)[:, zmp, :J], (a - b)[:, zmp, J:]
-        assert np.abs(up).max() <= 1e-5 * np.abs(b[:, zmp]).max()  # the upper body's columns stay exact
-        # the pelvis' columns: Gauss-Newton (measured here at 5 cm/s, 0.5 m/s^2: 10 % of the largest
-        # entry for d/dp, 35 % for d/dp'); a known limitation, the certification is exact
-        assert np.abs(pel).max() <= 0.5 * np.abs(b[:, zmp]).max()
+        assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
+        assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
 
 
 def test_merit_gradient_equals_finite_differences(g1):
@@ -171,3 +166,28 @@ def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
     np.testing.assert_allclose(legs.q, raw["legs_q"], atol=1e-8)
     np.testing.assert_allclose(legs.offset, raw["pelvis_offset"], atol=1e-12)
     np.testing.assert_allclose(raw["pelvis_quat_wxyz"][0], [1, 0, 0, 0], atol=1e-9)  # upright
+
+
+@pytest.mark.parametrize("name", ["talos", "g1"])
+def test_leg_torques_equal_the_replays_feed_forward(name):
+    """bench.wholebody's leg torques (corner Jacobians from the feet's, batched split) against the
+    replay's leg feed-forward for the same moving pelvis and legs (pinocchio corner Jacobians)."""
+    replay = pytest.importorskip("bench.replay")
+    from bench.balance import LegMotion
+    from bench.wholebody import StandingBody
+
+    robot = load_robot(name)
+    body = StandingBody(robot)
+    J, T = len(robot.upper_joint_names), 4
+    rng = np.random.default_rng(2)
+    up = (
+        np.asarray(robot.upper_rest_q) + 0.2 * rng.standard_normal((T, J)),
+        rng.standard_normal((T, J)),
+        5 * rng.standard_normal((T, J)),
+    )
+    pel = (0.01 * rng.standard_normal((T, 3)), 0.1 * rng.standard_normal((T, 3)), rng.standard_normal((T, 3)))
+    legs = body.legs(*pel)
+    assert legs.foot_error.max() < 1e-10
+    tau, _ = body.inverse_dynamics(*body.states(up, pel, legs))
+    ref = replay.leg_feed_forward(robot, *up, every=1, legs=LegMotion(*pel, legs.q, legs.qd, legs.qdd))
+    np.testing.assert_allclose(body.leg_torques(tau, legs), ref, atol=1e-6 * np.abs(ref).max())

@@ -1,0 +1,79 @@
+"""alm_zmp against alm on the same clips: status, whole-body plan ZMP margin at 1 kHz, limits,
+upper-body fidelity and solve time (the figures of issue 15).
+
+    python benchmarks/alm_zmp_vs_alm.py [--clips cmu_02_05,cmu_05_12] [--robots talos,g1] [--window 0:4]
+
+Per clip x robot: alm's status, time and fidelity, its upper-body-only plan ZMP margin
+(bench.planzmp, pelvis and legs at standing); alm_zmp's status, time, fidelity, the whole-body
+check (bench.wholebodycheck: ZMP margin, every joint's torque / speed / position, legs included)
+and the ratios fidelity_zmp / fidelity_alm, time_zmp / time_alm. --window a:b cuts every clip to
+[a, b] s (small runs on a shared machine). Run on an idle machine for the times you quote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import methods  # noqa: E402
+from bench.clips import find_clips, load_clip  # noqa: E402
+from bench.paths import clip_search_path  # noqa: E402
+from bench.plancheck import fidelity  # noqa: E402
+from bench.planzmp import plan_zmp  # noqa: E402
+from bench.reference import build_problem  # noqa: E402
+from bench.robots import load_robot  # noqa: E402
+
+
+def run(problem, name):
+    m = methods.get(name)
+    t = time.perf_counter()
+    r = m.retarget(problem, methods.make_config(m, []))
+    return r, time.perf_counter() - t, fidelity(problem, r.motion)
+
+
+def row(clip, robot, problem):
+    a, ta, fa = run(problem, "alm")
+    t = np.linspace(a.motion.t_start, a.motion.t_end, int(a.motion.duration_s * 1000) + 1)
+    s = a.motion.sample(t)
+    alm_zmp_margin = plan_zmp(robot, t, s.q, s.qd, s.qdd).min_margin_m
+    z, tz, fz = run(problem, "alm_zmp")
+    c = z.log["certification"]
+    return (
+        f"| {clip} | {robot.name} | {a.status} | {alm_zmp_margin * 1000:+.0f} | {ta:.1f} | {z.status} | "
+        f"{c['zmp_min_margin_m'] * 1000:+.1f} | {c['max_torque_ratio']:.3f} | {c['max_velocity_ratio']:.3f} | "
+        f"{c['max_position_violation_rad']:.1e} | {tz:.1f} | {fz.joint_rmse_rad / fa.joint_rmse_rad:.3f} | "
+        f"{fz.keypoint_rmse_m / fa.keypoint_rmse_m:.3f} | {tz / ta:.1f} | {z.message} |"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clips", default="cmu_02_05,cmu_05_12")
+    ap.add_argument("--robots", default="talos,g1")
+    ap.add_argument("--window", default=None, help="a:b seconds of every clip")
+    args = ap.parse_args()
+    wanted = [c for c in args.clips.split(",") if c]
+    clips = [p for p in find_clips(clip_search_path()) if any(p.name.startswith(w) for w in wanted)]
+    print(
+        "| clip | robot | alm | alm upper-only ZMP mm | alm s | alm_zmp | whole-body ZMP mm | torque | speed | "
+        "position rad | alm_zmp s | joint RMSE / alm | keypoint RMSE / alm | time / alm | message |"
+    )
+    print("|" + "---|" * 15)
+    for path in clips:
+        human = load_clip(path)
+        if args.window:
+            a, b = (float(v) for v in args.window.split(":"))
+            human = human.window(a, min(b, human.duration_s))
+        for name in args.robots.split(","):
+            robot = load_robot(name)
+            print(row(path.stem, robot, build_problem(human, robot)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
