@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv
 
 from bench import metrics as mt
 from bench.footforce import CornerForces, pyramid_edges
@@ -86,6 +87,23 @@ class StandingBody:
         self.com_height = wb.com_height()
         self.edges = pyramid_edges(0.8 * float(robot.spec.mujoco.friction[0]))
         self.corners = [np.asarray(s.corners, float) for s in robot.soles]
+        self._legs_model()
+
+    def _legs_model(self) -> None:
+        """The free flyer and the legs only (the upper body locked): the feet's kinematics do
+        not depend on it, and the inverse kinematics' calls cost half as much."""
+        full, wb = self.model, self.wb
+        upper = [full.getJointId(j) for j in self.robot.upper_joint_names]
+        self.lm = lm = pin.buildReducedModel(full, upper, wb.q0)
+        self.ld = lm.createData()
+        if tuple(lm.names[2:]) != tuple(self.robot.leg_joint_names):
+            raise ValueError("the legs' model does not keep the legs' order")
+        self.l_feet = [lm.getFrameId(s.body) for s in self.robot.soles]
+        self.l_chain_q, self.l_chain_v = [], []
+        for f in self.l_feet:
+            chain = [j for j in lm.supports[lm.frames[f].parentJoint] if j > 1]
+            self.l_chain_q.append(np.array([lm.joints[j].idx_q for j in chain]))
+            self.l_chain_v.append(np.array([lm.joints[j].idx_v for j in chain]))
 
     def legs(
         self,
@@ -97,59 +115,63 @@ class StandingBody:
     ) -> LegState:
         """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]. The
         inverse kinematics starts from q_init [T, L], else from the previous sample moved by its K."""
-        wb, m, d = self.wb, self.model, self.data
+        wb, m, d = self.wb, self.lm, self.ld
         T, L = len(offset), len(wb.legs_v)
-        n_feet = len(wb.foot_frames)
+        n_feet = len(self.l_feet)
         Jl, Jb = np.empty((n_feet, T, 6, 6)), np.empty((n_feet, T, 6, 6))
-        Q = np.tile(wb.q0, (T, 1))
+        Q = np.tile(np.r_[wb.q0[:7], wb.q0[wb.legs_q]], (T, 1))  # the legs' model's q
         Q[:, :3] += offset
         K = np.empty((T, L, 3))
         err = np.empty(T)
-        q_legs, K_prev, p_prev = wb.q0[wb.legs_q].copy(), np.zeros((L, 3)), np.zeros(3)
+        standing = wb.q0[wb.legs_q]
         for k in range(T):
             q = Q[k]
-            q[wb.legs_q] = q_init[k] if q_init is not None else q_legs + K_prev @ (offset[k] - p_prev)
+            if q_init is not None:
+                q[7:] = q_init[k]
+            elif k >= 2:  # samples in time order: extrapolate the last two
+                q[7:] = 2 * Q[k - 1, 7:] - Q[k - 2, 7:]
+            else:
+                q[7:] = Q[k - 1, 7:] if k else standing
             err[k] = self._ik(q, tol)  # leaves the joint Jacobians at q in the data
             if err[k] > tol:  # a far start (a jump in p): again from the standing legs
-                q[wb.legs_q] = wb.q0[wb.legs_q]
+                q[7:] = standing
                 err[k] = self._ik(q, tol, iterations=20)
-            for i, (f, cols, pos) in enumerate(zip(wb.foot_frames, wb.foot_legs_v, self.foot_cols, strict=True)):
+            for i, (f, cols) in enumerate(zip(self.l_feet, self.l_chain_v, strict=True)):
                 Jf = pin.getFrameJacobian(m, d, f, pin.LOCAL)
                 Jl[i, k], Jb[i, k] = Jf[:, cols], Jf[:, :6]
-                K[k, pos] = -np.linalg.solve(Jl[i, k], Jf[:, :3] @ self.R.T)
-            q_legs, K_prev, p_prev = q[wb.legs_q], K[k], offset[k]
+        for i, pos in enumerate(self.foot_cols):
+            K[:, pos] = -np.linalg.solve(Jl[i], Jb[i][:, :, :3] @ self.R.T)
         qd = np.einsum("tlc,tc->tl", K, vel)
         V = np.zeros((T, m.nv))
-        V[:, :3], V[:, wb.legs_v] = vel @ self.R, qd
+        V[:, :3], V[:, 6:] = vel @ self.R, qd
         zero = np.zeros(m.nv)
         drift = np.empty((n_feet, T, 6))
         for k in range(T):
             pin.forwardKinematics(m, d, Q[k], V[k], zero)
-            for i, f in enumerate(wb.foot_frames):
+            for i, f in enumerate(self.l_feet):
                 drift[i, k] = pin.getFrameAcceleration(m, d, f, pin.LOCAL).vector
         qdd = np.empty((T, L))
         for i, pos in enumerate(self.foot_cols):
             rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - drift[i]
             qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
-        return LegState(Q[:, wb.legs_q], qd, qdd, K, err, (Jb, Jl))
+        return LegState(Q[:, 7:], qd, qdd, K, err, (Jb, Jl))
 
     def _ik(self, q: np.ndarray, tol: float = IK_TOL, iterations: int = 8) -> float:
-        """Gauss-Newton on both feet's 6-D placement errors, in place on q; the error left. The
-        data keeps the joint Jacobians at the final q."""
-        wb, m, d = self.wb, self.model, self.data
+        """Gauss-Newton on both feet's 6-D placement errors, in place on the legs' model's q; the
+        error left. The data keeps the joint Jacobians at the final q."""
+        m, d = self.lm, self.ld
         worst = np.inf
         for _ in range(iterations):
             pin.computeJointJacobians(m, d, q)
-            pin.updateFramePlacements(m, d)
             worst, steps = 0.0, []
-            for f, target in zip(wb.foot_frames, self.targets, strict=True):
-                e = pin.log6(d.oMf[f].actInv(target)).vector  # in the foot frame
+            for f, target in zip(self.l_feet, self.targets, strict=True):
+                e = pin.log6(pin.updateFramePlacement(m, d, f).actInv(target)).vector  # in the foot frame
                 worst = max(worst, float(np.abs(e).max()))
                 steps.append(e)
             if worst < tol:
                 break
-            for f, cols_q, cols_v, e in zip(wb.foot_frames, wb.foot_legs_q, wb.foot_legs_v, steps, strict=True):
-                q[cols_q] += np.linalg.solve(pin.getFrameJacobian(m, d, f, pin.LOCAL)[:, cols_v], e)
+            for f, cols_q, cols_v, e in zip(self.l_feet, self.l_chain_q, self.l_chain_v, steps, strict=True):
+                q[cols_q] += dgesv(pin.getFrameJacobian(m, d, f, pin.LOCAL)[:, cols_v], e)[2]  # no numpy overhead
         else:
             pin.computeJointJacobians(m, d, q)
         return worst
