@@ -21,9 +21,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.interpolate import BSpline
 from scipy.linalg.lapack import dgesv
 
 from bench import metrics as mt
+from bench.balance import LegMotion
 from bench.footforce import CornerForces, pyramid_edges
 from bench.planzmp import WholeBody
 
@@ -265,3 +267,23 @@ def sample_pelvis(spline, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     inside = ((times >= t0) & (times <= t1))[:, None]
     t = np.clip(times, t0, t1)
     return spline(t), spline(t, 1) * inside, spline(t, 2) * inside
+
+
+def planned_legs(robot: Any, pelvis: BSpline, times: np.ndarray) -> LegMotion:
+    """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
+    input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
+    body = StandingBody(robot)
+    pel = sample_pelvis(pelvis, times)
+    legs = body.legs(*pel)
+    return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
+
+
+def legs_from_file(robot: Any, raw: dict) -> Any:
+    """A function times -> LegMotion for a motion file `raw` (load_motion's arrays) that holds a
+    pelvis spline, else None (an upper-body plan: legs at standing)."""
+    if "pelvis_spline_knots" not in raw:
+        return None
+    pelvis = BSpline(
+        raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
+    )
+    return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))

@@ -26,7 +26,8 @@ The motion's joints are the upper body's (so every replay plays it); the file al
 `leg_joint_names` [L], `legs_q`, `legs_qd`, `legs_qdd`, `legs_tau` [T, L], `pelvis_offset`,
 `pelvis_offset_d`, `pelvis_offset_dd` [T, 3] (world, from the standing pelvis), `pelvis_pos` [T, 3]
 and `pelvis_quat_wxyz` [T, 4] at `times`, and the exact pelvis spline (`pelvis_spline_knots`,
-`pelvis_spline_coefs` [n, 3], degree `spline_degree`). `planned_legs` samples them at any times.
+`pelvis_spline_coefs` [n, 3], degree `spline_degree`). bench.wholebody.legs_from_file samples them
+at any times (what a replay needs to make the legs follow the plan).
 """
 
 from __future__ import annotations
@@ -574,26 +575,6 @@ def _with_legs(motion: Motion, pelvis: BSpline, robot, solver: _Solver, cert: di
         "time_stretch": motion.duration_s / max(solver.p.duration_s, 1e-9),
     }
     return dataclasses.replace(motion, extras=extras, meta=meta)
-
-
-def planned_legs(robot, pelvis: BSpline, times: np.ndarray) -> LegMotion:
-    """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
-    input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
-    body = StandingBody(robot)
-    pel = sample_pelvis(pelvis, times)
-    legs = body.legs(*pel)
-    return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
-
-
-def legs_from_file(robot, raw: dict) -> Any:
-    """A function times -> LegMotion for a motion file `raw` (load_motion's arrays) that holds a
-    pelvis spline, else None (an upper-body plan: legs at standing)."""
-    if "pelvis_spline_knots" not in raw:
-        return None
-    pelvis = BSpline(
-        raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
-    )
-    return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
 
 
 def _log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import BSpline
 
 import methods
 from bench.ik import Keypoints
@@ -12,6 +13,7 @@ from bench.motion import load_motion, save_motion
 from bench.planzmp import plan_zmp
 from bench.problem import Problem
 from bench.robots import load_robot
+from bench.wholebody import legs_from_file
 from bench.wholebodycheck import check_whole_body
 from methods import alm_zmp
 
@@ -143,7 +145,7 @@ def test_a_lean_that_tips_alm_stays_inside_with_alm_zmp(g1, solved):
     assert plan_zmp(g1, t, s.q, s.qd, s.qdd).min_margin_m < -0.05  # ... and its ZMP leaves the soles
     r = res["alm_zmp"]
     assert r.status == "ok", r.message
-    pelvis = alm_zmp.BSpline(r.motion.extras["pelvis_spline_knots"], r.motion.extras["pelvis_spline_coefs"], 4)
+    pelvis = BSpline(r.motion.extras["pelvis_spline_knots"], r.motion.extras["pelvis_spline_coefs"], 4)
     chk, _ = check_whole_body(g1, r.motion, pelvis, 1000.0)  # independent of the solver's rows
     assert chk.zmp_min_margin_m >= 0.010
     assert chk.max_torque_ratio <= 1.005 and chk.max_velocity_ratio <= 1.005
@@ -162,7 +164,7 @@ def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
     assert tuple(raw["leg_joint_names"]) == g1.leg_joint_names
     for key, shape in (("legs_q", (T, L)), ("legs_tau", (T, L)), ("pelvis_pos", (T, 3)), ("pelvis_quat_wxyz", (T, 4))):
         assert raw[key].shape == shape
-    legs = alm_zmp.legs_from_file(g1, raw)(raw["times"])
+    legs = legs_from_file(g1, raw)(raw["times"])
     np.testing.assert_allclose(legs.q, raw["legs_q"], atol=1e-8)
     np.testing.assert_allclose(legs.offset, raw["pelvis_offset"], atol=1e-12)
     np.testing.assert_allclose(raw["pelvis_quat_wxyz"][0], [1, 0, 0, 0], atol=1e-9)  # upright
