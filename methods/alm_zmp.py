@@ -473,8 +473,14 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
     if tuple(problem.joint_names) != tuple(robot.upper_joint_names):
         raise BadInput(f"alm_zmp: the problem's joints are not {robot.name}'s upper body")
     log: dict = {"gradient": cfg.gradient}
+    _check_config(cfg)
     q_clip, rt, frame_times, lead_in, lead_out = _time_axis(problem, cfg)
     solver, x, knots, t_end = _setup(problem, robot, cfg, q_clip, frame_times, lead_out)
+    why = _rest_infeasible(problem, robot, cfg)
+    if why:  # the motion returned: the initial guess, unoptimised
+        return MethodResult(
+            "infeasible", _plan(problem, solver, x, knots, frame_times)[0], 0, time.perf_counter() - t0, why, log
+        )
     if solver.kin is None:
         raise BadInput("alm_zmp: the upper body must be made of revolute X/Y/Z joints")
     ns = len(solver.rows.sizes)
@@ -517,6 +523,45 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
     log.update(_log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0))
     motion = _with_legs(motion, pelvis, robot, solver, cert)
     return _status(problem, motion, cert, inner_total, t0, log, len(outer_log))
+
+
+def _check_config(cfg: Config) -> None:
+    alm._check_config(cfg)
+    bad = [
+        (cfg.zmp_margin_m >= cfg.zmp_check_margin_m >= 0, "need zmp_margin_m >= zmp_check_margin_m >= 0"),
+        (0 < cfg.min_normal_share < 1, "min_normal_share must be in (0, 1)"),
+        (cfg.zmp_scale_m > 0 and cfg.pelvis_box_m > 0 and cfg.pelvis_rise_m >= 0, "scales and boxes must be > 0"),
+        (min(cfg.pelvis_z_weight, cfg.pelvis_weight, cfg.pelvis_accel_weight) >= 0, "weights must be >= 0"),
+    ]
+    for ok, msg in bad:
+        if not ok:
+            raise BadInput(f"alm_zmp: {msg}")
+
+
+def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
+    """Why no plan can start or end at rest, or "": a rest posture outside the bounds, one that
+    needs more static torque than a joint has, or whose ZMP (the pelvis at standing, as every plan
+    starts and ends) is not `zmp_margin_m` inside the soles."""
+    lim, names = problem.limits, problem.joint_names
+    body = StandingBody(robot)
+    edges = shrunk_edges(body.hull, cfg.zmp_margin_m)
+    for label, q in (("start", problem.q_start), ("end", problem.q_end)):
+        out = np.flatnonzero((q < lim.q_min - CERTIFY_Q_TOL) | (q > lim.q_max + CERTIFY_Q_TOL))
+        if len(out):
+            return f"the {label} rest posture is outside the bounds of {names[out[0]]}"
+        static = alm._static_over(problem, q[None])[0]
+        if static.max() > 1.0:
+            j = int(np.argmax(static))
+            return f"holding the {label} rest posture needs {static[j]:.2f} x the torque limit of {names[j]}"
+        zero = np.zeros((1, 3))
+        legs = body.legs(zero, zero, zero)
+        Q, V, A = body.states((q[None], 0 * q[None], 0 * q[None]), (zero, zero, zero), legs)
+        _, wrench = body.inverse_dynamics(Q, V, A)
+        inside = -float(edges.values(wrench).max() / wrench[0, 2])
+        if inside < 0:
+            need = cfg.zmp_margin_m * 1000
+            return f"the {label} rest posture's ZMP is {-inside * 1000:.0f} mm short of {need:.0f} mm inside the soles"
+    return ""
 
 
 def _densify(new_times, knots, t_end):

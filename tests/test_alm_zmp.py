@@ -8,6 +8,7 @@ import pytest
 from scipy.interpolate import BSpline
 
 import methods
+from bench.errors import BadInput
 from bench.ik import Keypoints
 from bench.motion import load_motion, save_motion
 from bench.planzmp import plan_zmp
@@ -193,3 +194,11 @@ def test_leg_torques_equal_the_replays_feed_forward(name):
     tau, _ = body.inverse_dynamics(*body.states(up, pel, legs))
     ref = replay.leg_feed_forward(robot, *up, every=1, legs=LegMotion(*pel, legs.q, legs.qd, legs.qdd))
     np.testing.assert_allclose(body.leg_torques(tau, legs), ref, atol=1e-6 * np.abs(ref).max())
+
+
+def test_bad_settings_and_an_unbalanced_rest_posture(g1):
+    with pytest.raises(BadInput):
+        alm_zmp._check_config(alm_zmp.Config(zmp_margin_m=0.005))  # under the certified 10 mm
+    problem = leaning_problem(g1, lean=0.5, arms=-1.4)  # ends 12 mm from the soles' edge, pelvis at standing
+    r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1))
+    assert r.status == "infeasible" and "end rest posture's ZMP" in r.message and r.motion is not None
