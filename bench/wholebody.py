@@ -22,11 +22,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import pinocchio as pin
 from scipy.interpolate import BSpline
-from scipy.linalg.lapack import dgesv
 
 from bench import metrics as mt
 from bench.balance import LegMotion
 from bench.footforce import CornerForces, pyramid_edges
+from bench.legkin import BatchFoot, pose_error
 from bench.planzmp import WholeBody
 
 IK_TOL = 1e-10  # foot pose error (m, rad) at which the leg inverse kinematics stops
@@ -100,12 +100,12 @@ class StandingBody:
         self.ld = lm.createData()
         if tuple(lm.names[2:]) != tuple(self.robot.leg_joint_names):
             raise ValueError("the legs' model does not keep the legs' order")
-        self.l_feet = [lm.getFrameId(s.body) for s in self.robot.soles]
-        self.l_chain_q, self.l_chain_v = [], []
-        for f in self.l_feet:
-            chain = [j for j in lm.supports[lm.frames[f].parentJoint] if j > 1]
-            self.l_chain_q.append(np.array([lm.joints[j].idx_q for j in chain]))
-            self.l_chain_v.append(np.array([lm.joints[j].idx_v for j in chain]))
+        self.feet = [BatchFoot(lm, lm.getFrameId(s.body)) for s in self.robot.soles]
+        if any(not np.array_equal(f.idx_v - 6, c) for f, c in zip(self.feet, self.foot_cols, strict=True)):
+            raise ValueError("the legs' model does not keep the legs' order")
+        zero = np.zeros((1, 3))
+        self.K0 = np.zeros((len(wb.legs_v), 3))
+        self.K0 = self.legs(zero, zero, zero, tol=1e-12).K[0]  # the standing legs' K (first-order starts)
 
     def legs(
         self,
@@ -115,68 +115,58 @@ class StandingBody:
         q_init: np.ndarray | None = None,
         tol: float = IK_TOL,
     ) -> LegState:
-        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3]. The
-        inverse kinematics starts from q_init [T, L], else from the previous sample moved by its K."""
-        wb, m, d = self.wb, self.lm, self.ld
+        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3], all
+        samples at once (bench.legkin). The inverse kinematics starts from q_init [T, L], else from
+        the standing legs moved by the standing K."""
+        wb = self.wb
         T, L = len(offset), len(wb.legs_v)
-        n_feet = len(self.l_feet)
-        Jl, Jb = np.empty((n_feet, T, 6, 6)), np.empty((n_feet, T, 6, 6))
         Q = np.tile(np.r_[wb.q0[:7], wb.q0[wb.legs_q]], (T, 1))  # the legs' model's q
         Q[:, :3] += offset
+        Q[:, 7:] += np.einsum("lc,tc->tl", self.K0, offset) if q_init is None else q_init - Q[:, 7:]
+        fks, err = self._ik(Q, tol)
+        far = np.flatnonzero(err > tol)
+        if len(far):  # a far start: again from the standing legs, with more iterations
+            Qf = Q[far]
+            Qf[:, 7:] = wb.q0[wb.legs_q]
+            fk_far, err[far] = self._ik(Qf, tol, iterations=20)
+            Q[far] = Qf
+            fks = [
+                fk._replace(**{k: _put(getattr(fk, k), far, getattr(ff, k)) for k in fk._fields})
+                for fk, ff in zip(fks, fk_far, strict=True)
+            ]
+        Jl = np.stack([fk.J[:, :, 6:] for fk in fks])
+        Jb = np.stack([fk.J[:, :, :6] for fk in fks])
         K = np.empty((T, L, 3))
-        err = np.empty(T)
-        standing = wb.q0[wb.legs_q]
-        for k in range(T):
-            q = Q[k]
-            if q_init is not None:
-                q[7:] = q_init[k]
-            elif k >= 2:  # samples in time order: extrapolate the last two
-                q[7:] = 2 * Q[k - 1, 7:] - Q[k - 2, 7:]
-            else:
-                q[7:] = Q[k - 1, 7:] if k else standing
-            err[k] = self._ik(q, tol)  # leaves the joint Jacobians at q in the data
-            if err[k] > tol:  # a far start (a jump in p): again from the standing legs
-                q[7:] = standing
-                err[k] = self._ik(q, tol, iterations=20)
-            for i, (f, cols) in enumerate(zip(self.l_feet, self.l_chain_v, strict=True)):
-                Jf = pin.getFrameJacobian(m, d, f, pin.LOCAL)
-                Jl[i, k], Jb[i, k] = Jf[:, cols], Jf[:, :6]
-        for i, pos in enumerate(self.foot_cols):
+        qd, qdd = np.empty((T, L)), np.empty((T, L))
+        for i, (foot, fk, pos) in enumerate(zip(self.feet, fks, self.foot_cols, strict=True)):
             K[:, pos] = -np.linalg.solve(Jl[i], Jb[i][:, :, :3] @ self.R.T)
-        qd = np.einsum("tlc,tc->tl", K, vel)
-        V = np.zeros((T, m.nv))
-        V[:, :3], V[:, 6:] = vel @ self.R, qd
-        zero = np.zeros(m.nv)
-        drift = np.empty((n_feet, T, 6))
-        for k in range(T):
-            pin.forwardKinematics(m, d, Q[k], V[k], zero)
-            for i, f in enumerate(self.l_feet):
-                drift[i, k] = pin.getFrameAcceleration(m, d, f, pin.LOCAL).vector
-        qdd = np.empty((T, L))
-        for i, pos in enumerate(self.foot_cols):
-            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - drift[i]
+            qd[:, pos] = np.einsum("tlc,tc->tl", K[:, pos], vel)
+            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - foot.drift(fk, qd[:, pos])
             qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
         return LegState(Q[:, 7:], qd, qdd, K, err, (Jb, Jl))
 
-    def _ik(self, q: np.ndarray, tol: float = IK_TOL, iterations: int = 8) -> float:
-        """Gauss-Newton on both feet's 6-D placement errors, in place on the legs' model's q; the
-        error left. The data keeps the joint Jacobians at the final q."""
-        m, d = self.lm, self.ld
-        worst = np.inf
+    def _ik(self, Q: np.ndarray, tol: float, iterations: int = 8) -> tuple[list, np.ndarray]:
+        """Newton on both feet's 6-D placement errors, in place on the legs' model's Q [T, nq], all
+        samples at once (those converged stay); the feet's kinematics at the final Q and the error
+        left [T]."""
+        active = np.arange(len(Q))
+        fks = [foot.placement(Q, self.R) for foot in self.feet]
+        errs = [pose_error(fk, t) for fk, t in zip(fks, self.targets, strict=True)]
         for _ in range(iterations):
-            pin.computeJointJacobians(m, d, q)
-            worst, steps = 0.0, []
-            for f, target in zip(self.l_feet, self.targets, strict=True):
-                e = pin.log6(pin.updateFramePlacement(m, d, f).actInv(target)).vector  # in the foot frame
-                worst = max(worst, float(np.abs(e).max()))
-                steps.append(e)
-            if worst < tol:
+            worst = np.max([np.abs(e).max(axis=1) for e in errs], axis=0)
+            active = np.flatnonzero(worst >= tol)
+            if not len(active):
                 break
-            for f, cols_q, cols_v, e in zip(self.l_feet, self.l_chain_q, self.l_chain_v, steps, strict=True):
-                q[cols_q] += dgesv(pin.getFrameJacobian(m, d, f, pin.LOCAL)[:, cols_v], e)[2]  # no numpy overhead
-        else:
-            pin.computeJointJacobians(m, d, q)
-        return worst
+            for foot, fk, e in zip(self.feet, fks, errs, strict=True):
+                step = np.linalg.solve(fk.J[active][:, :, 6:], e[active][..., None])[..., 0]
+                Q[active[:, None], foot.idx_q[None, :]] += step
+            sub = Q[active]
+            for i, foot in enumerate(self.feet):
+                fa = foot.placement(sub, self.R)
+                fks[i] = fks[i]._replace(**{k: _put(getattr(fks[i], k), active, getattr(fa, k)) for k in fa._fields})
+                errs[i][active] = pose_error(fa, self.targets[i])
+        worst = np.max([np.abs(e).max(axis=1) for e in errs], axis=0)
+        return fks, worst
 
     def states(self, up: tuple, pelvis: tuple, legs: LegState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full-model q [T, nq], v, a [T, nv] from the upper body's (q, qd, qdd) [T, J], the
@@ -248,6 +238,12 @@ class StandingBody:
         z = mt.zmp_from_base_wrench(wrench[:, :3], wrench[:, 3:])
         z[wrench[:, 2] <= 0] = np.nan
         return z
+
+
+def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
+    out = np.array(full, copy=True)
+    out[rows] = part
+    return out
 
 
 def _nnls(A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:

@@ -202,3 +202,36 @@ def test_bad_settings_and_an_unbalanced_rest_posture(g1):
     problem = leaning_problem(g1, lean=0.5, arms=-1.4)  # ends 12 mm from the soles' edge, pelvis at standing
     r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1))
     assert r.status == "infeasible" and "end rest posture's ZMP" in r.message and r.motion is not None
+
+
+@pytest.mark.parametrize("name", ["talos", "g1"])
+def test_legs_keep_both_feet_still_by_pinocchio(name):
+    """bench.wholebody's legs (batched inverse kinematics, K, Jdot v from bench.legkin) checked by
+    pinocchio on the full model: each foot at its standing placement, with zero velocity and zero
+    (spatial) acceleration, and the batched LOCAL Jacobians equal pinocchio's."""
+    import pinocchio as pin
+
+    from bench.wholebody import StandingBody
+
+    robot = load_robot(name)
+    body = StandingBody(robot)
+    T = 5
+    rng = np.random.default_rng(5)
+    pel = (0.02 * rng.standard_normal((T, 3)), 0.2 * rng.standard_normal((T, 3)), 2.0 * rng.standard_normal((T, 3)))
+    legs = body.legs(*pel)
+    J = len(robot.upper_joint_names)
+    up = (np.tile(robot.upper_rest_q, (T, 1)), rng.standard_normal((T, J)), rng.standard_normal((T, J)))
+    Q, V, A = body.states(up, pel, legs)
+    m, d = body.model, body.model.createData()
+    for k in range(T):
+        pin.forwardKinematics(m, d, Q[k], V[k], A[k])
+        pin.computeJointJacobians(m, d, Q[k])
+        for f, target, foot in zip(body.wb.foot_frames, body.targets, body.feet, strict=True):
+            M = pin.updateFramePlacement(m, d, f)
+            assert np.abs(pin.log6(M.actInv(target)).vector).max() < 1e-9
+            assert np.abs(pin.getFrameVelocity(m, d, f, pin.LOCAL).vector).max() < 1e-9
+            assert np.abs(pin.getFrameAcceleration(m, d, f, pin.LOCAL).vector).max() < 1e-8
+            Jp = pin.getFrameJacobian(m, d, f, pin.LOCAL)
+            Jb = foot.placement(np.r_[Q[k, :7], legs.q[k]][None], body.R).J[0]
+            np.testing.assert_allclose(Jb[:, :6], Jp[:, :6], atol=1e-12)
+            np.testing.assert_allclose(Jb[:, 6:], Jp[:, body.wb.legs_v[foot.idx_v - 6]], atol=1e-12)
