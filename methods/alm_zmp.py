@@ -522,7 +522,7 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
         lam = [alm._extend(li, order, len(old)) for li in lam[:ns]] + lam[ns:]
     log.update(_log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0))
     motion = _with_legs(motion, pelvis, robot, solver, cert)
-    return _status(problem, motion, cert, inner_total, t0, log, len(outer_log))
+    return _status(cfg, motion, cert, inner_total, t0, log, len(outer_log))
 
 
 def _check_config(cfg: Config) -> None:
@@ -639,12 +639,13 @@ def _log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinem
     }
 
 
-def _status(problem, motion, cert, iterations, t0, log, n_outer) -> MethodResult:
+def _status(cfg: Config, motion, cert, iterations, t0, log, n_outer) -> MethodResult:
+    """`ok` when certified; otherwise `not_converged`, naming each check that failed."""
     elapsed = time.perf_counter() - t0
     if cert["passed"]:
         return MethodResult("ok", motion, iterations, elapsed, "", log)
     why = []
-    if cert["zmp_min_margin_m"] < log.get("zmp_check_margin_m", 0.0) or cert["zmp_min_margin_m"] < 0.010:
+    if cert["zmp_min_margin_m"] < cfg.zmp_check_margin_m:
         why.append(f"ZMP margin {cert['zmp_min_margin_m'] * 1000:.1f} mm at t = {cert['zmp_worst_time_s']:.2f} s")
     if cert["max_torque_ratio"] > CERTIFY_TOL:
         why.append(f"torque of {cert['worst_torque_joint']} x{cert['max_torque_ratio']:.3f}")
@@ -652,6 +653,8 @@ def _status(problem, motion, cert, iterations, t0, log, n_outer) -> MethodResult
         why.append(f"velocity of {cert['worst_velocity_joint']} x{cert['max_velocity_ratio']:.3f}")
     if cert["max_position_violation_rad"] > CERTIFY_Q_TOL:
         why.append(f"position of {cert['worst_position_joint']} {cert['max_position_violation_rad']:.2g} rad out")
+    if cert["min_normal_share"] <= 0.0:
+        why.append("the floor would have to pull")
     if cert["foot_error_max"] > MAX_FOOT_ERROR:
         why.append(f"legs cannot keep the feet in place (error {cert['foot_error_max']:.2g})")
     msg = "not certified: " + ", ".join(why or ["see the log"]) + f" after {n_outer} ALM iterations"
@@ -669,7 +672,7 @@ def retarget(problem: Problem, config: Config) -> MethodResult:
         tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
         cfg, t_total = config, result.solve_time_s
         for _ in range(config.slowdown_retries):
-            if result.status == "ok":
+            if result.status != "not_converged":
                 break
             cfg = dataclasses.replace(cfg, time_scale=cfg.time_scale * cfg.slowdown_factor)
             result = _solve(problem, cfg)
