@@ -18,6 +18,8 @@ from scipy.interpolate import BSpline, make_interp_spline
 
 from bench.errors import BadInput
 
+WHOLE_BODY_PREFIXES = ("leg_", "legs_", "pelvis_")  # keys of a whole-body plan's arrays (methods/alm_zmp.py)
+
 
 class Samples(NamedTuple):
     q: np.ndarray  # [T, J]
@@ -147,6 +149,7 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
         method=str(raw.get("method", "")),
         clip=str(raw.get("clip", "")),
         meta=meta,
+        extras={k: v for k, v in raw.items() if k.startswith(WHOLE_BODY_PREFIXES)},
     )
     q = np.asarray(raw["q"], dtype=float)
     if q.ndim != 2 or q.shape != (len(raw["times"]), len(names)):

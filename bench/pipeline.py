@@ -25,6 +25,7 @@ from bench.plancheck import Fidelity, PlanCheck, check_plan, fidelity, torques
 from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.robots import load_robot
+from bench.wholebodycheck import plan_check as whole_body_plan_check
 from methods import MethodResult
 
 PLAN_KEYS = ("max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad")
@@ -77,7 +78,8 @@ def retarget_human(
     plan = fid = None
     if result.motion is not None and result.status != "failed":
         progress.stage("plan_check")
-        plan = check_plan(problem.model, problem.limits, result.motion)
+        # a whole-body plan (pelvis and legs too, methods/alm_zmp.py) is checked as one
+        plan = whole_body_plan_check(robot, result.motion) or check_plan(problem.model, problem.limits, result.motion)
         progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
     record = _record(human, robot_name, method.name, result, plan, fid)

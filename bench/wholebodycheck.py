@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from bench.motion import Motion
-from bench.plancheck import sample_times
+from bench.plancheck import PlanCheck, sample_times
 from bench.planzmp import hull_margin
 from bench.wholebody import StandingBody, sample_pelvis
 
@@ -117,3 +117,44 @@ def check_whole_body(
     """The whole-body plan check at `rate_hz` over the motion's interval."""
     s = sample_whole_body(robot, motion, pelvis, sample_times(motion, rate_hz))
     return summarise(robot, s, rate_hz), s
+
+
+def pelvis_spline(motion: Motion):
+    """The pelvis offsets BSpline a whole-body motion carries (its `extras`), else None."""
+    ex = motion.extras
+    if "pelvis_spline_knots" not in ex:
+        return None
+    from scipy.interpolate import BSpline
+
+    return BSpline(np.asarray(ex["pelvis_spline_knots"]), np.asarray(ex["pelvis_spline_coefs"]), motion.spline.k)
+
+
+def plan_check(robot: Any, motion: Motion, rate_hz: float = 1000.0) -> PlanCheck | None:
+    """bench.plancheck.PlanCheck of a whole-body motion (every joint, legs included, the upper
+    body's torques with the pelvis and legs moving), or None for an upper-body motion."""
+    pelvis = pelvis_spline(motion)
+    if pelvis is None:
+        return None
+    chk, s = check_whole_body(robot, motion, pelvis, rate_hz)
+    lim = robot.full_limits
+    vel = np.abs(s.qd) / lim.qd_max
+    over = np.maximum(s.q - lim.q_max, lim.q_min - s.q).clip(min=0.0)
+    tv = float(s.times[np.unravel_index(int(np.argmax(vel)), vel.shape)[0]])
+    tp = (
+        float(s.times[np.unravel_index(int(np.argmax(over)), over.shape)[0]])
+        if chk.max_position_violation_rad > 0
+        else float("nan")
+    )
+    return PlanCheck(
+        chk.max_torque_ratio,
+        chk.max_velocity_ratio,
+        chk.max_position_violation_rad,
+        chk.worst_torque_joint,
+        chk.worst_torque_time_s,
+        chk.worst_velocity_joint,
+        tv,
+        chk.worst_position_joint,
+        tp,
+        chk.samples,
+        chk.rate_hz,
+    )

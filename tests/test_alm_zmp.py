@@ -15,7 +15,7 @@ from bench.planzmp import plan_zmp
 from bench.problem import Problem
 from bench.robots import load_robot
 from bench.wholebody import legs_from_file
-from bench.wholebodycheck import check_whole_body
+from bench.wholebodycheck import check_whole_body, plan_check
 from methods import alm_zmp
 
 
@@ -169,6 +169,10 @@ def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
     np.testing.assert_allclose(legs.q, raw["legs_q"], atol=1e-8)
     np.testing.assert_allclose(legs.offset, raw["pelvis_offset"], atol=1e-12)
     np.testing.assert_allclose(raw["pelvis_quat_wxyz"][0], [1, 0, 0, 0], atol=1e-9)  # upright
+    loaded, _ = load_motion(path)  # the plan check of the pipeline sees a reloaded file as whole-body too
+    pc = plan_check(g1, loaded, 200.0)
+    assert pc is not None and pc.max_torque_ratio <= 1.005 and pc.worst_torque_joint in g1.joint_names
+    assert plan_check(g1, res["alm"].motion) is None  # an upper-body plan: bench.plancheck's job
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
