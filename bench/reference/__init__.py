@@ -149,13 +149,17 @@ def build_problem(
         sigma=float(sigma),
         q_start=q_start,
         q_end=q_end,
-        pelvis_z_ref=lowpass(pelvis_height(human, robot), fps, smooth_hz),
+        pelvis_z_ref=pelvis_height(human, robot, fps, smooth_hz),
     )
 
 
-def pelvis_height(human: HumanMotion, robot: Robot) -> np.ndarray:
+def pelvis_height(human: HumanMotion, robot: Robot, fps: float, smooth_hz: float | None) -> np.ndarray | None:
     """[T] the human's pelvis height from its first frame, scaled by the robot's standing pelvis
-    height over the human's median one (the seed's section VII keeps this vertical motion)."""
+    height over the human's median one, low-passed as q_c (the seed's section VII keeps this
+    vertical motion); None for a robot without a standing posture."""
+    standing = getattr(robot, "standing_q", None)
+    if standing is None:
+        return None
     z = human.position("pelvis")[:, 2]
-    scale = float(robot.standing_q[2]) / max(float(np.median(z)), 1e-3)
-    return (z - z[0]) * scale
+    scale = float(standing[2]) / max(float(np.median(z)), 1e-3)
+    return lowpass((z - z[0]) * scale, fps, smooth_hz)
