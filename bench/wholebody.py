@@ -39,6 +39,7 @@ class LegState(NamedTuple):
     K: np.ndarray  # [T, L, 3] d q_legs / d pelvis translation (world axes)
     foot_error: np.ndarray  # [T] largest foot pose error left by the inverse kinematics (m or rad)
     foot_jacobians: tuple | None = None  # per foot [n_feet, T, 6, 6] LOCAL: the base's and the leg's columns
+    feet: tuple = ()  # bench.legkin.FootKinematics of each foot at q
 
 
 class ZmpRows(NamedTuple):
@@ -143,7 +144,7 @@ class StandingBody:
             qd[:, pos] = np.einsum("tlc,tc->tl", K[:, pos], vel)
             rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - foot.drift(fk, qd[:, pos])
             qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
-        return LegState(Q[:, 7:], qd, qdd, K, err, (Jb, Jl))
+        return LegState(Q[:, 7:], qd, qdd, K, err, (Jb, Jl), tuple(fks))
 
     def _ik(self, Q: np.ndarray, tol: float, iterations: int = 8) -> tuple[list, np.ndarray]:
         """Newton on both feet's 6-D placement errors, in place on the legs' model's Q [T, nq], all
@@ -167,6 +168,16 @@ class StandingBody:
                 errs[i][active] = pose_error(fa, self.targets[i])
         worst = np.max([np.abs(e).max(axis=1) for e in errs], axis=0)
         return fks, worst
+
+    def qdd_from_drift(self, legs: LegState, qd: np.ndarray, acc: np.ndarray) -> np.ndarray:
+        """The legs' accelerations [T, L] for leg speeds qd [T, L] and pelvis acceleration acc [T, 3]
+        at the legs' positions (whose feet kinematics `legs` holds)."""
+        Jb, Jl = legs.foot_jacobians
+        qdd = np.empty_like(qd)
+        for i, (foot, fk, pos) in enumerate(zip(self.feet, legs.feet, self.foot_cols, strict=True)):
+            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - foot.drift(fk, qd[:, pos])
+            qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
+        return qdd
 
     def states(self, up: tuple, pelvis: tuple, legs: LegState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full-model q [T, nq], v, a [T, nv] from the upper body's (q, qd, qdd) [T, J], the

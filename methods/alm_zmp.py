@@ -266,10 +266,10 @@ class _Solver:
             lp = b.legs(p + eps * e, pd, pdd, q_init=base.q + eps * base.K[:, :, c], tol=1e-13)
             out[0][:, :, c] = (lp.qd - base.qd) / eps
             out[1][:, :, c] = (lp.qdd - base.qdd) / eps
-            up = b.legs(p, pd + h * e, pdd, q_init=base.q, tol=1e-13)
-            dn = b.legs(p, pd - h * e, pdd, q_init=base.q, tol=1e-13)
-            out[2][:, :, c] = (up.qdd - dn.qdd) / (2 * h)
-        self.stats["leg_ik"] += 10 * n
+            dv = h * base.K[:, :, c]  # the same positions: only the speeds (and Jdot v) change
+            up, dn = b.qdd_from_drift(base, base.qd + dv, pdd), b.qdd_from_drift(base, base.qd - dv, pdd)
+            out[2][:, :, c] = (up - dn) / (2 * h)
+        self.stats["leg_ik"] += 4 * n
         return out
 
     def h_at(self, z0, z1, z2, q_init=None):
