@@ -1,7 +1,7 @@
 """alm_zmp against alm on the same clips: status, whole-body plan ZMP margin at 1 kHz, limits,
 upper-body fidelity and solve time (the figures of issue 15).
 
-    python benchmarks/alm_zmp_vs_alm.py [--clips cmu_02_05,cmu_05_12] [--robots talos,g1] [--window 0:4]
+    python benchmarks/alm_zmp_vs_alm.py [--clips cmu_02_05,cmu_05_12] [--robots talos,g1] [--window 0:4] [--plot DIR]
 
 Per clip x robot: alm's status, time and fidelity, its upper-body-only plan ZMP margin
 (bench.planzmp, pelvis and legs at standing); alm_zmp's status, time, fidelity, the whole-body
@@ -28,6 +28,7 @@ from bench.plancheck import fidelity  # noqa: E402
 from bench.planzmp import plan_zmp  # noqa: E402
 from bench.reference import build_problem  # noqa: E402
 from bench.robots import load_robot  # noqa: E402
+from bench.wholebody import StandingBody  # noqa: E402
 
 
 def run(problem, name):
@@ -37,13 +38,16 @@ def run(problem, name):
     return r, time.perf_counter() - t, fidelity(problem, r.motion)
 
 
-def row(clip, robot, problem):
+def row(clip, robot, problem, plot_dir=None):
     a, ta, fa = run(problem, "alm")
     t = np.linspace(a.motion.t_start, a.motion.t_end, int(a.motion.duration_s * 1000) + 1)
     s = a.motion.sample(t)
-    alm_zmp_margin = plan_zmp(robot, t, s.q, s.qd, s.qdd).min_margin_m
+    alm_pz = plan_zmp(robot, t, s.q, s.qd, s.qdd)
+    alm_zmp_margin = alm_pz.min_margin_m
     z, tz, fz = run(problem, "alm_zmp")
     c = z.log["certification"]
+    if plot_dir is not None:
+        plot(Path(plot_dir) / f"{clip}_{robot.name}_zmp.png", robot, alm_pz, z.motion, f"{clip} on {robot.name}")
     return (
         f"| {clip} | {robot.name} | {a.status} | {alm_zmp_margin * 1000:+.0f} | {ta:.1f} | {z.status} | "
         f"{c['zmp_min_margin_m'] * 1000:+.1f} | {c['max_torque_ratio']:.3f} | {c['max_velocity_ratio']:.3f} | "
@@ -52,11 +56,44 @@ def row(clip, robot, problem):
     )
 
 
+def plot(path: Path, robot, alm_pz, motion, title: str) -> None:
+    """The plan's ZMP over time: alm's (upper body only, pelvis and legs standing) and alm_zmp's
+    (whole body, bench.wholebodycheck), with the soles' hull extent; alm_zmp's pelvis offsets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bench.wholebodycheck import check_whole_body, pelvis_spline
+
+    _, wb = check_whole_body(robot, motion, pelvis_spline(motion), 1000.0)
+    hull = StandingBody(robot).hull
+    fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for k, name in enumerate("xy"):
+        ax[k].plot(alm_pz.times, alm_pz.zmp_xy[:, k], lw=0.8, label="alm (upper body only)")
+        ax[k].plot(wb.times, wb.zmp_xy[:, k], lw=0.8, label="alm_zmp (whole body)")
+        for v in (hull[:, k].min(), hull[:, k].max()):
+            ax[k].axhline(v, color="k", lw=0.6, ls="--")
+        ax[k].set_ylabel(f"ZMP {name} (m)")
+    ax[0].legend(loc="upper right", fontsize=8)
+    off = motion.extras["pelvis_offset"]
+    for k, name in enumerate("xyz"):
+        ax[2].plot(motion.frame_times, off[:, k], lw=0.8, label=f"pelvis {name}")
+    ax[2].set_ylabel("pelvis offset (m)")
+    ax[2].set_xlabel("time (s)")
+    ax[2].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title + " (plan ZMP; dashed: the soles' hull)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clips", default="cmu_02_05,cmu_05_12")
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--window", default=None, help="a:b seconds of every clip")
+    ap.add_argument("--plot", default=None, help="folder for one ZMP-over-time PNG per clip x robot")
     args = ap.parse_args()
     wanted = [c for c in args.clips.split(",") if c]
     clips = [p for p in find_clips(clip_search_path()) if any(p.name.startswith(w) for w in wanted)]
@@ -72,7 +109,7 @@ def main() -> None:
             human = human.window(a, min(b, human.duration_s))
         for name in args.robots.split(","):
             robot = load_robot(name)
-            print(row(path.stem, robot, build_problem(human, robot)), flush=True)
+            print(row(path.stem, robot, build_problem(human, robot), args.plot), flush=True)
 
 
 if __name__ == "__main__":
