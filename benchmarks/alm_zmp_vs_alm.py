@@ -90,13 +90,14 @@ def plot(path: Path, robot, alm_pz, motion, title: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--clips", default="cmu_02_05,cmu_05_12")
+    ap.add_argument("--clips", default="cmu_02_05,cmu_05_12", help="name prefixes, run in this order ('' = all)")
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--window", default=None, help="a:b seconds of every clip")
     ap.add_argument("--plot", default=None, help="folder for one ZMP-over-time PNG per clip x robot")
     args = ap.parse_args()
-    wanted = [c for c in args.clips.split(",") if c]
-    clips = [p for p in find_clips(clip_search_path()) if any(p.name.startswith(w) for w in wanted)]
+    wanted = [c for c in args.clips.split(",") if c] or [""]
+    found = find_clips(clip_search_path())
+    clips = [p for w in wanted for p in found if p.name.startswith(w)]  # in the order asked
     print(
         "| clip | robot | alm | alm upper-only ZMP mm | alm s | alm_zmp | whole-body ZMP mm | torque | speed | "
         "position rad | alm_zmp s | joint RMSE / alm | keypoint RMSE / alm | time / alm | message |"

@@ -560,7 +560,7 @@ def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
         inside = -float(edges.values(wrench).max() / wrench[0, 2])
         if inside < 0:
             need = cfg.zmp_margin_m * 1000
-            return f"the {label} rest posture's ZMP is {-inside * 1000:.0f} mm short of {need:.0f} mm inside the soles"
+            return f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles"
     return ""
 
 
