@@ -410,11 +410,13 @@ def _certify(robot, motion: Motion, pelvis: BSpline, cfg: Config) -> tuple[dict,
 
 
 def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
-    """Local worst samples of every check the 1 kHz pass failed: ZMP margin under the certified
-    one, a torque or leg speed over its limit."""
+    """Local worst samples of every check the 1 kHz pass failed that the solver has rows for: ZMP
+    margin under the certified one, an upper-body torque or a leg speed over its limit (the legs'
+    torques are checked, not constrained: more samples would not help them)."""
     lim = robot.full_limits
+    upper = [robot.joint_names.index(j) for j in robot.upper_joint_names]
     bad = [cfg.zmp_check_margin_m - samples.zmp_margin_m]
-    bad += list((np.abs(samples.tau) / lim.tau_max - 1.0).T)
+    bad += list((np.abs(samples.tau[:, upper]) / lim.tau_max[upper] - 1.0).T)
     bad += list((np.abs(samples.qd) / lim.qd_max - 1.0).T)
     out = []
     for r in bad:
@@ -522,7 +524,34 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
         lam = [alm._extend(li, order, len(old)) for li in lam[:ns]] + lam[ns:]
     log.update(_log(problem, rt, frame_times, lead_in, lead_out, solver, outer_log, refinements, cert, t0))
     motion = _with_legs(motion, pelvis, robot, solver, cert)
+    if not cert["passed"]:
+        why = _static_leg_limit(robot, solver.body, motion, pelvis, cert)
+        if why:
+            return MethodResult("infeasible", motion, inner_total, time.perf_counter() - t0, why, log)
     return _status(cfg, motion, cert, inner_total, t0, log, len(outer_log))
+
+
+def _static_leg_limit(robot, body: StandingBody, motion: Motion, pelvis, cert: dict) -> str:
+    """Why no timing can help, or "": the plan's pose at its worst torque, held still, already
+    needs more than a leg joint's torque limit (e.g. a hip holding a torso bent far forward)."""
+    j = cert["worst_torque_joint"]
+    if j not in robot.leg_joint_names or cert["max_torque_ratio"] <= CERTIFY_TOL:
+        return ""
+    t = np.array([cert["worst_torque_time_s"]])
+    q = motion.sample(t).q
+    p = sample_pelvis(pelvis, t)[0]
+    zero = np.zeros_like(p)
+    legs = body.legs(p, zero, zero)
+    Q, V, A = body.states((q, 0 * q, 0 * q), (p, zero, zero), legs)
+    tau, _ = body.inverse_dynamics(Q, V, A)
+    k = robot.leg_joint_names.index(j)
+    ratio = float(abs(body.leg_torques(tau, legs)[0, k]) / robot.full_limits.tau_max[robot.joint_names.index(j)])
+    if ratio <= CERTIFY_TOL:
+        return ""
+    return (
+        f"holding the pose at t = {t[0]:.2f} s needs {ratio:.2f} x the static torque limit of {j} "
+        "(the legs' torques are checked, not constrained)"
+    )
 
 
 def _check_config(cfg: Config) -> None:
