@@ -694,19 +694,25 @@ def retarget(problem: Problem, config: Config) -> MethodResult:
     """Solve, one BLAS thread (as alm); a solve whose torque or ZMP is not met on the Algorithm-1
     time axis is retried slower (time axis x slowdown_factor): inertial torques and the ZMP's
     dynamic part fall with the square of the stretch."""
-    from threadpoolctl import threadpool_limits
-
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional (as alm): without it BLAS keeps its own thread count
+        return _retarget(problem, config)
     with threadpool_limits(limits=1, user_api="blas"):
-        result = _solve(problem, config)
-        tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
-        cfg, t_total = config, result.solve_time_s
-        for _ in range(config.slowdown_retries):
-            if result.status != "not_converged":
-                break
-            cfg = dataclasses.replace(cfg, time_scale=cfg.time_scale * cfg.slowdown_factor)
-            result = _solve(problem, cfg)
-            t_total += result.solve_time_s
-            tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
+        return _retarget(problem, config)
+
+
+def _retarget(problem: Problem, config: Config) -> MethodResult:
+    result = _solve(problem, config)
+    tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
+    cfg, t_total = config, result.solve_time_s
+    for _ in range(config.slowdown_retries):
+        if result.status != "not_converged":
+            break
+        cfg = dataclasses.replace(cfg, time_scale=cfg.time_scale * cfg.slowdown_factor)
+        result = _solve(problem, cfg)
+        t_total += result.solve_time_s
+        tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
     result.log["slowdown_tries"] = tries
     return result._replace(solve_time_s=t_total, iterations=sum(t["iterations"] for t in tries))
 
