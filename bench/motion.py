@@ -18,6 +18,8 @@ from scipy.interpolate import BSpline, make_interp_spline
 
 from bench.errors import BadInput
 
+WHOLE_BODY_PREFIXES = ("leg_", "legs_", "pelvis_")  # keys of a whole-body plan's arrays (methods/alm_zmp.py)
+
 
 class Samples(NamedTuple):
     q: np.ndarray  # [T, J]
@@ -42,6 +44,7 @@ class Motion:
     method: str = ""
     clip: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # more arrays for the file (e.g. legs_q)
 
     @property
     def t_start(self) -> float:
@@ -122,6 +125,7 @@ def save_motion(
         spline_knots=motion.spline.t,
         spline_coefs=motion.spline.c,
         spline_degree=np.int64(motion.spline.k),
+        **{k: np.asarray(v) for k, v in motion.extras.items()},
     )
     tmp.replace(path)
     return path
@@ -154,6 +158,7 @@ def load_motion(path: str | Path) -> tuple[Motion, dict[str, np.ndarray]]:
         method=str(raw.get("method", "")),
         clip=str(raw.get("clip", "")),
         meta=meta,
+        extras={k: v for k, v in raw.items() if k.startswith(WHOLE_BODY_PREFIXES)},
     )
     q = np.asarray(raw["q"], dtype=float)
     if q.ndim != 2 or q.shape != (len(raw["times"]), len(names)):

@@ -29,6 +29,7 @@ from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.rnea import torques
 from bench.robots import load_robot
 from bench.verdict import within_limits
+from bench.wholebodycheck import plan_check as whole_body_plan_check
 from methods import MethodResult
 
 RATIO_TOL = 1.005  # plan ratios an `ok` may show (CONTRACT: +0.5 %, as alm certifies)
@@ -107,7 +108,10 @@ def retarget_human(
     plan = fid = None
     if result.motion is not None and result.status != "failed":
         progress.stage("plan_check")
-        plan = check_plan(problem.model, problem.limits, result.motion, collision=problem.collision)
+        # a whole-body plan (pelvis and legs too, methods/alm_zmp.py) is checked as one
+        plan = whole_body_plan_check(robot, result.motion) or check_plan(
+            problem.model, problem.limits, result.motion, collision=problem.collision
+        )
         progress.stage("fidelity")
         fid = fidelity(problem, result.motion)
         result = overruled(result, plan, methods.enforced_limits(method))

@@ -45,6 +45,9 @@ class Problem:
     q_end: np.ndarray  # [J] rest posture at the end
     branch_switches: int = 0  # jumps of q_c to another IK branch (bench.reference.joints)
     collision: Any = None  # bench.selfcollision.SelfCollision on `model`, or None (no self-collision)
+    pelvis_z_ref: np.ndarray | None = (
+        None  # [N] the human's vertical pelvis motion from frame 0, scaled to the robot, m
+    )
 
     @property
     def n_frames(self) -> int:

@@ -1,0 +1,296 @@
+"""The standing robot as one rigid-body system: the upper body's joints, the pelvis translated
+(orientation kept upright) and the legs that keep both soles flat and fixed on the floor.
+
+For a pelvis translation p(t) from its standing position (world axes) the legs follow by inverse
+kinematics (`legs`): each foot's placement is a 6-D equality solved by Gauss-Newton on the leg's
+six joints, then
+    qd_legs  = K pd,          K = -J_leg^-1 J_base[:, :3] R^T    (the foot's velocity is zero)
+    qdd_legs = J_leg^-1 (-J_base[:, :3] R^T pdd - Jdot v)         (and its acceleration)
+with J the foot frame's LOCAL Jacobian and Jdot v its acceleration at zero joint acceleration.
+Free-flyer inverse dynamics (pinocchio RNEA) of that state gives the wrench the floor must supply
+(`floor_wrench`, world axes, about the world origin) and every joint's torque; the legs' torques
+subtract the floor's push at the sole corners, split as flat soles can carry it (bench.footforce,
+as the replay's leg feed-forward does). `ZmpRows` writes "ZMP inside the support polygon shrunk by
+a margin" as rows linear in that wrench: the ZMP (-n_y, n_x) / f_z lies on the inner side of an
+edge a . z <= b exactly when a . (-n_y, n_x) - b f_z <= 0 (f_z > 0).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import BSpline
+
+from bench import metrics as mt
+from bench.balance import LegMotion
+from bench.footforce import CornerForces, pyramid_edges
+from bench.legkin import BatchFoot, pose_error
+from bench.planzmp import WholeBody
+
+IK_TOL = 1e-10  # foot pose error (m, rad) at which the leg inverse kinematics stops
+
+
+class LegState(NamedTuple):
+    q: np.ndarray  # [T, L] leg joints (robot.leg_joint_names order)
+    qd: np.ndarray
+    qdd: np.ndarray
+    K: np.ndarray  # [T, L, 3] d q_legs / d pelvis translation (world axes)
+    foot_error: np.ndarray  # [T] largest foot pose error left by the inverse kinematics (m or rad)
+    foot_jacobians: tuple | None = None  # per foot [n_feet, T, 6, 6] LOCAL: the base's and the leg's columns
+    feet: tuple = ()  # bench.legkin.FootKinematics of each foot at q
+
+
+class ZmpRows(NamedTuple):
+    """Edges a_e . z <= b_e of the support polygon shrunk by a margin: a [E, 2] unit outward
+    normals, b [E] offsets (world, metres)."""
+
+    a: np.ndarray
+    b: np.ndarray
+
+    def values(self, wrench: np.ndarray) -> np.ndarray:
+        """a . (-n_y, n_x) - b f_z [T, E] for floor wrenches [T, 6] (force, moment at the origin):
+        <= 0 where the ZMP lies inside (when f_z > 0), in N m."""
+        z = np.stack([-wrench[:, 4], wrench[:, 3]], axis=1)
+        return z @ self.a.T - wrench[:, 2:3] * self.b[None, :]
+
+    def jacobian(self) -> np.ndarray:
+        """d values / d wrench: [E, 6] (constant: the rows are linear in the wrench)."""
+        out = np.zeros((len(self.b), 6))
+        out[:, 2] = -self.b
+        out[:, 3] = self.a[:, 1]
+        out[:, 4] = -self.a[:, 0]
+        return out
+
+
+def shrunk_edges(hull: np.ndarray, margin_m: float) -> ZmpRows:
+    """The half-planes of a counter-clockwise convex polygon [K >= 3, 2], each moved `margin_m`
+    inwards."""
+    d = np.roll(hull, -1, axis=0) - hull
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1, keepdims=True)
+    return ZmpRows(n, np.einsum("ij,ij->i", n, hull) - margin_m)
+
+
+class StandingBody:
+    """The free-flyer model with the feet fixed at their standing placements (see the module
+    docstring): leg inverse kinematics, full states, floor wrench, leg torques."""
+
+    def __init__(self, robot: Any):
+        self.robot = robot
+        self.wb = wb = WholeBody(robot)
+        self.model, self.data = wb.model, wb.model.createData()
+        self.R = wb.base0.rotation.copy()
+        self.base0 = wb.base0.translation.copy()
+        self.targets = wb.foot_placements()
+        legs_v = list(wb.legs_v)
+        self.foot_cols = [np.array([legs_v.index(c) for c in cols]) for cols in wb.foot_legs_v]
+        self.hull = wb.support_hull()
+        self.weight = float(pin.computeTotalMass(self.model) * np.linalg.norm(self.model.gravity.linear))
+        self.com_height = wb.com_height()
+        self.edges = pyramid_edges(0.8 * float(robot.spec.mujoco.friction[0]))
+        self.corners = [np.asarray(s.corners, float) for s in robot.soles]
+        self._legs_model()
+
+    def _legs_model(self) -> None:
+        """The free flyer and the legs only (the upper body locked): the feet's kinematics do
+        not depend on it, and the inverse kinematics' calls cost half as much."""
+        full, wb = self.model, self.wb
+        upper = [full.getJointId(j) for j in self.robot.upper_joint_names]
+        self.lm = lm = pin.buildReducedModel(full, upper, wb.q0)
+        self.ld = lm.createData()
+        if tuple(lm.names[2:]) != tuple(self.robot.leg_joint_names):
+            raise ValueError("the legs' model does not keep the legs' order")
+        self.feet = [BatchFoot(lm, lm.getFrameId(s.body)) for s in self.robot.soles]
+        if any(not np.array_equal(f.idx_v - 6, c) for f, c in zip(self.feet, self.foot_cols, strict=True)):
+            raise ValueError("the legs' model does not keep the legs' order")
+        zero = np.zeros((1, 3))
+        self.K0 = np.zeros((len(wb.legs_v), 3))
+        self.K0 = self.legs(zero, zero, zero, tol=1e-12).K[0]  # the standing legs' K (first-order starts)
+
+    def legs(
+        self,
+        offset: np.ndarray,
+        vel: np.ndarray,
+        acc: np.ndarray,
+        q_init: np.ndarray | None = None,
+        tol: float = IK_TOL,
+    ) -> LegState:
+        """Leg joints and their derivatives for pelvis translations offset, vel, acc [T, 3], all
+        samples at once (bench.legkin). The inverse kinematics starts from q_init [T, L], else from
+        the standing legs moved by the standing K."""
+        wb = self.wb
+        T, L = len(offset), len(wb.legs_v)
+        Q = np.tile(np.r_[wb.q0[:7], wb.q0[wb.legs_q]], (T, 1))  # the legs' model's q
+        Q[:, :3] += offset
+        Q[:, 7:] += np.einsum("lc,tc->tl", self.K0, offset) if q_init is None else q_init - Q[:, 7:]
+        fks, err = self._ik(Q, tol)
+        far = np.flatnonzero(err > tol)
+        if len(far):  # a far start: again from the standing legs, with more iterations
+            Qf = Q[far]
+            Qf[:, 7:] = wb.q0[wb.legs_q]
+            fk_far, err[far] = self._ik(Qf, tol, iterations=20)
+            Q[far] = Qf
+            fks = [
+                fk._replace(**{k: _put(getattr(fk, k), far, getattr(ff, k)) for k in fk._fields})
+                for fk, ff in zip(fks, fk_far, strict=True)
+            ]
+        Jl = np.stack([fk.J[:, :, 6:] for fk in fks])
+        Jb = np.stack([fk.J[:, :, :6] for fk in fks])
+        K = np.empty((T, L, 3))
+        qd, qdd = np.empty((T, L)), np.empty((T, L))
+        for i, (foot, fk, pos) in enumerate(zip(self.feet, fks, self.foot_cols, strict=True)):
+            K[:, pos] = -np.linalg.solve(Jl[i], Jb[i][:, :, :3] @ self.R.T)
+            qd[:, pos] = np.einsum("tlc,tc->tl", K[:, pos], vel)
+            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - foot.drift(fk, qd[:, pos])
+            qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
+        return LegState(Q[:, 7:], qd, qdd, K, err, (Jb, Jl), tuple(fks))
+
+    def _ik(self, Q: np.ndarray, tol: float, iterations: int = 8) -> tuple[list, np.ndarray]:
+        """Newton on both feet's 6-D placement errors, in place on the legs' model's Q [T, nq], all
+        samples at once (those converged stay); the feet's kinematics at the final Q and the error
+        left [T]."""
+        active = np.arange(len(Q))
+        fks = [foot.placement(Q, self.R) for foot in self.feet]
+        errs = [pose_error(fk, t) for fk, t in zip(fks, self.targets, strict=True)]
+        for _ in range(iterations):
+            worst = np.max([np.abs(e).max(axis=1) for e in errs], axis=0)
+            active = np.flatnonzero(worst >= tol)
+            if not len(active):
+                break
+            for foot, fk, e in zip(self.feet, fks, errs, strict=True):
+                step = np.linalg.solve(fk.J[active][:, :, 6:], e[active][..., None])[..., 0]
+                Q[active[:, None], foot.idx_q[None, :]] += step
+            sub = Q[active]
+            for i, foot in enumerate(self.feet):
+                fa = foot.placement(sub, self.R)
+                fks[i] = fks[i]._replace(**{k: _put(getattr(fks[i], k), active, getattr(fa, k)) for k in fa._fields})
+                errs[i][active] = pose_error(fa, self.targets[i])
+        worst = np.max([np.abs(e).max(axis=1) for e in errs], axis=0)
+        return fks, worst
+
+    def qdd_from_drift(self, legs: LegState, qd: np.ndarray, acc: np.ndarray) -> np.ndarray:
+        """The legs' accelerations [T, L] for leg speeds qd [T, L] and pelvis acceleration acc [T, 3]
+        at the legs' positions (whose feet kinematics `legs` holds)."""
+        Jb, Jl = legs.foot_jacobians
+        qdd = np.empty_like(qd)
+        for i, (foot, fk, pos) in enumerate(zip(self.feet, legs.feet, self.foot_cols, strict=True)):
+            rhs = -np.einsum("tij,tj->ti", Jb[i][:, :, :3] @ self.R.T, acc) - foot.drift(fk, qd[:, pos])
+            qdd[:, pos] = np.linalg.solve(Jl[i], rhs[..., None])[..., 0]
+        return qdd
+
+    def states(self, up: tuple, pelvis: tuple, legs: LegState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Full-model q [T, nq], v, a [T, nv] from the upper body's (q, qd, qdd) [T, J], the
+        pelvis translation's (p, pd, pdd) [T, 3] and the legs."""
+        wb = self.wb
+        T = len(up[0])
+        Q = np.tile(wb.q0, (T, 1))
+        V, A = np.zeros((T, self.model.nv)), np.zeros((T, self.model.nv))
+        Q[:, :3] += pelvis[0]
+        V[:, :3], A[:, :3] = pelvis[1] @ self.R, pelvis[2] @ self.R  # R^T x, row-wise
+        Q[:, wb.upper_q], V[:, wb.upper_v], A[:, wb.upper_v] = up
+        Q[:, wb.legs_q], V[:, wb.legs_v], A[:, wb.legs_v] = legs.q, legs.qd, legs.qdd
+        return Q, V, A
+
+    def inverse_dynamics(self, Q, V, A) -> tuple[np.ndarray, np.ndarray]:
+        """RNEA rows tau [T, nv] (no contact: the base rows are what the floor must supply) and the
+        floor wrench [T, 6] (force, moment about the world origin, world axes)."""
+        m, d = self.model, self.data
+        tau = np.empty((len(Q), m.nv))
+        for k in range(len(Q)):
+            tau[k] = pin.rnea(m, d, Q[k], V[k], A[k])
+        return tau, self.floor_wrench(tau, Q)
+
+    def floor_wrench(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        f = tau[:, :3] @ self.R.T
+        n = tau[:, 3:6] @ self.R.T + np.cross(Q[:, :3], f)
+        return np.concatenate([f, n], axis=1)
+
+    def leg_torques(self, tau: np.ndarray, legs: LegState) -> np.ndarray:
+        """Leg joint torques [T, L]: the RNEA rows minus the floor's push at the sole corners
+        (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
+        where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
+        `legs` kept (the feet fixed: their rotations are the standing ones)."""
+        wb = self.wb
+        Jb, Jl = legs.foot_jacobians
+        T = len(tau)
+        gen, leg_rows = [], []
+        for i, (foot, cs) in enumerate(zip(self.targets, self.corners, strict=True)):
+            Rf = foot.rotation
+            lin_b, ang_b = Rf @ Jb[i][:, :3], Rf @ Jb[i][:, 3:]  # LOCAL_WORLD_ALIGNED, [T, 3, 6]
+            lin_l, ang_l = Rf @ Jl[i][:, :3], Rf @ Jl[i][:, 3:]
+            for c in cs:
+                S = pin.skew(Rf @ c)
+                gen.append(lin_b - S @ ang_b)
+                leg_rows.append((i, lin_l - S @ ang_l))
+        gen = np.stack(gen, axis=1)  # [T, K, 3, 6]
+        fk = self._corner_forces(gen, tau[:, :6])
+        out = tau[:, wb.legs_v].copy()
+        for k, (i, Jk) in enumerate(leg_rows):
+            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
+        del T
+        return out
+
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+        probe = CornerForces(gen[0], self.edges)
+        E, reg, scale = probe.edges, probe.reg, probe.scale
+        T, K = gen.shape[:2]
+        A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
+        b = wrench * scale
+        AAt = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(6)
+        x = np.einsum("tdn,td->tn", A, np.linalg.solve(AAt, b[..., None])[..., 0])
+        for k in np.flatnonzero(x.min(axis=1) < 0.0):
+            x[k] = _nnls(A[k], b[k], reg)
+        return np.einsum("tke,ei->tki", x.reshape(T, K, len(E)), E)
+
+    def zmp(self, wrench: np.ndarray) -> np.ndarray:
+        """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""
+        z = mt.zmp_from_base_wrench(wrench[:, :3], wrench[:, 3:])
+        z[wrench[:, 2] <= 0] = np.nan
+        return z
+
+
+def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
+    out = np.array(full, copy=True)
+    out[rows] = part
+    return out
+
+
+def _nnls(A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+    """The regularised non-negative least squares of bench.footforce for one sample."""
+    from scipy.optimize import nnls
+
+    n = A.shape[1]
+    x, _ = nnls(np.vstack([A, reg * np.eye(n)]), np.r_[b, np.zeros(n)], maxiter=50 * n)
+    return x
+
+
+def sample_pelvis(spline, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pelvis translation, velocity, acceleration [T, 3] of a BSpline of offsets; held (at rest)
+    outside its interval."""
+    times = np.asarray(times, float)
+    t0, t1 = float(spline.t[spline.k]), float(spline.t[-spline.k - 1])
+    inside = ((times >= t0) & (times <= t1))[:, None]
+    t = np.clip(times, t0, t1)
+    return spline(t), spline(t, 1) * inside, spline(t, 2) * inside
+
+
+def planned_legs(robot: Any, pelvis: BSpline, times: np.ndarray) -> LegMotion:
+    """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
+    input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
+    body = StandingBody(robot)
+    pel = sample_pelvis(pelvis, times)
+    legs = body.legs(*pel)
+    return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
+
+
+def legs_from_file(robot: Any, raw: dict) -> Any:
+    """A function times -> LegMotion for a motion file `raw` (load_motion's arrays) that holds a
+    pelvis spline, else None (an upper-body plan: legs at standing)."""
+    if "pelvis_spline_knots" not in raw:
+        return None
+    pelvis = BSpline(
+        raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
+    )
+    return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
