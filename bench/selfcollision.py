@@ -22,7 +22,6 @@ the points); tests/test_selfcollision.py checks it against finite differences.
 
 from __future__ import annotations
 
-import functools
 import math
 import xml.etree.ElementTree as ET
 from typing import TYPE_CHECKING, NamedTuple
@@ -396,12 +395,20 @@ def _bounding_spheres(gm: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- building it from a robot ---------------------------------------------------------------
-def for_robot(robot: Robot) -> SelfCollision:
-    """The robot's self-collision model (built once per robot and process)."""
-    return _build(robot)
+_MODELS: dict[tuple, SelfCollision] = {}
 
 
-@functools.lru_cache(maxsize=8)
+def for_robot(robot: Robot) -> SelfCollision | None:
+    """The robot's self-collision model (built once per robot and process); None for a robot
+    with no URDF (a stand-in built in code)."""
+    if getattr(robot, "urdf_path", None) is None:
+        return None
+    key = (robot.name, str(robot.urdf_path), id(robot))
+    if key not in _MODELS:
+        _MODELS[key] = _build(robot)
+    return _MODELS[key]
+
+
 def _build(robot: Robot) -> SelfCollision:
     fixed = pin.buildModelFromUrdf(str(robot.urdf_path))
     dirs = [str(p) for p in robot.spec.model.package_dirs]

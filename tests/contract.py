@@ -16,6 +16,7 @@ REPLAY_KEYS = (
     "joint_rmse_rad",
     "hand_error_m",
     "self_collision_steps",
+    "self_penetration_max_m",
     "success",
     "sim_time_s",
     "wall_time_s",

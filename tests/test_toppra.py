@@ -188,9 +188,10 @@ def test_real_clip_keeps_the_kinematic_paths_fidelity_and_passes_the_check(clips
     chk = check_plan(problem.model, problem.limits, res.motion)
     assert chk.max_torque_ratio <= CERTIFY_TOL and chk.max_velocity_ratio <= CERTIFY_TOL
     assert chk.max_position_violation_rad <= 1e-6
-    # the kinematic plan is 3.9 x too fast for Talos' arm here: the re-timing has work to do
-    assert check_plan(problem.model, problem.limits, kin.motion).max_velocity_ratio > 2.0
-    assert res.motion.duration_s > 1.3 * problem.duration_s
+    # the kinematic plan is too fast for Talos' arm here (1.23 x with this round's reference, which
+    # already keeps q_c within 0.95 of the limits at the frames): the re-timing has work to do
+    assert check_plan(problem.model, problem.limits, kin.motion).max_velocity_ratio > 1.1
+    assert res.motion.duration_s > 1.05 * problem.duration_s
     # same path: the frames are played at other times but in the same postures
     f_kin, f_top = fidelity(problem, kin.motion), fidelity(problem, res.motion)
     assert f_top.joint_rmse_rad == pytest.approx(f_kin.joint_rmse_rad, abs=1e-9)

@@ -44,8 +44,6 @@ from bench.reference.spec import RetargetSpec, parse_retarget
 from bench.reference.temporal import orientation_residual, own_rotations, refine_joints
 from bench.selfcollision import for_robot
 
-SEPARATION_M = 0.01  # start and end postures keep every pair this far apart (alm's default d_min)
-
 if TYPE_CHECKING:
     from bench.robots import Robot
 
@@ -225,9 +223,10 @@ def build_problem(
     solver = FrameSolver(robot.upper_model, frames, limits.q_min, limits.q_max, sigma)
     q_start = solver.solve(q_ref[0], P_ref[0], q_ref[0], max_iterations=50).q
     q_end = solver.solve(q_ref[-1], P_ref[-1], q_ref[-1], max_iterations=50).q
-    # the robot starts and ends at rest: out of self-collision (bench.selfcollision, issue 16)
+    # self-collision is measured on every plan (bench.selfcollision, issue 16). The start and end
+    # postures are not moved out of collision here: moving them alone put a step between them and
+    # the clip's next frame (the kinematic plan then asked for 10-60x the torque limits).
     collision = for_robot(robot)
-    q_start, q_end = (collision.separate(q, SEPARATION_M, limits.q_min, limits.q_max) for q in (q_start, q_end))
     return Problem(
         robot=robot.name,
         clip=human.name,
