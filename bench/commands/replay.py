@@ -19,24 +19,7 @@ from typing import Any
 
 from bench.commands import emit
 from bench.errors import BadInput
-
-CONTRACT_KEYS = (
-    "controller",
-    "fell",
-    "fall_time_s",
-    "min_zmp_margin_m",
-    "no_support_fraction",
-    "zmp_outside_fraction",
-    "max_torque_demand_ratio",
-    "torque_saturation_fraction",
-    "joint_rmse_rad",
-    "hand_error_m",
-    "self_collision_steps",
-    "self_penetration_max_m",
-    "success",
-    "sim_time_s",
-    "wall_time_s",
-)
+from bench.replayscore import CONTRACT_ORDER as CONTRACT_KEYS  # the one list of the CONTRACT replay fields
 
 
 def replay(
