@@ -28,12 +28,10 @@ from bench.problem import Problem
 from bench.reference import DEFAULT_SIGMA, build_problem
 from bench.rnea import torques
 from bench.robots import load_robot
-from bench.verdict import within_limits
+from bench.verdict import POSITION_TOL_RAD, RATIO_TOL, within_limits  # the tolerances an `ok` may show
 from bench.wholebodycheck import plan_check as whole_body_plan_check
 from methods import MethodResult
 
-RATIO_TOL = 1.005  # plan ratios an `ok` may show (CONTRACT: +0.5 %, as alm certifies)
-POSITION_TOL_RAD = 1e-6
 PLAN_KEYS = (
     "max_torque_ratio",
     "max_velocity_ratio",

@@ -50,10 +50,11 @@ from bench.retime import retime, torque_stretch
 from bench.rnea import rnea_derivatives, torques
 from bench.smoothmove import PEAK_TO_MEAN_SPEED
 from bench.statics import static_ratio as _static_over
+from bench.verdict import POSITION_TOL_RAD, RATIO_TOL
 from methods import MethodResult
 
-CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %)
-CERTIFY_Q_TOL = 1e-6  # rad
+CERTIFY_TOL = RATIO_TOL  # plan ratios the certification accepts (CONTRACT: +0.5 %, bench.verdict)
+CERTIFY_Q_TOL = POSITION_TOL_RAD  # rad
 COL_SCALE = 0.01  # m: self-collision rows (d_min - d) / COL_SCALE, so 1 = a centimetre
 
 

@@ -43,10 +43,11 @@ from bench.errors import BadInput
 from bench.motion import Motion
 from bench.plancheck import check_plan, sample_times, torques
 from bench.problem import Problem
+from bench.verdict import POSITION_TOL_RAD, RATIO_TOL
 from methods import MethodResult
 
-CERTIFY_TOL = 1.005  # plan ratios the certification accepts (CONTRACT: +0.5 %), as alm
-CERTIFY_Q_TOL = 1e-6  # rad
+CERTIFY_TOL = RATIO_TOL  # plan ratios the certification accepts (CONTRACT: +0.5 %, bench.verdict)
+CERTIFY_Q_TOL = POSITION_TOL_RAD  # rad
 RATE_TOL = 1e-6  # the clock may not run faster than the clip by more than this
 
 # toppra logs a warning for each failed stage; the status message reports a failure, once

@@ -14,14 +14,8 @@ import numpy as np
 
 from bench.commands import emit, to_jsonable
 from bench.importers import load_motion_file
+from bench.pipeline import PLAN_KEYS  # the plan block's fields, one list
 
-PLAN_KEYS = (
-    "max_torque_ratio",
-    "max_velocity_ratio",
-    "max_position_violation_rad",
-    "min_self_distance_m",
-    "self_collision_fraction",
-)
 JUDGED = "qd and qdd are the interpolation's derivatives, tau = RNEA(q, qd, qdd) on the fixed-base upper body"
 
 
