@@ -748,19 +748,25 @@ def _check_config(cfg: Config) -> None:
             raise BadInput(f"alm: {msg}")
 
 
-def _setup(problem: Problem, cfg: Config, q_clip: np.ndarray, frame_times: np.ndarray, lead_out: float):
-    """The spline basis, the sample grids, the solver and its initial guess for one time axis."""
+def grids_and_bounds(problem: Problem, cfg, frame_times, lead_out: float):
+    """The uniform knots over [0, last frame + lead-out], the constraint grid (`constraint_per_knot`
+    a knot interval) and the position box: the limits less `q_margin_rad`, widened to hold the rest
+    postures (shared with methods/alm_zmp.py)."""
     lim = problem.limits
-    J = problem.n_joints
     t_end = float(frame_times[-1] + lead_out)
-
-    # 2. the spline basis and the sample grids
     knots = bspline.uniform_knots(t_end, cfg.knot_dt)
-    m_int = bspline.n_intervals(knots)
-    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
+    cons_times = np.linspace(0.0, t_end, bspline.n_intervals(knots) * cfg.constraint_per_knot + 1)
     lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
     hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
-    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    return knots, cons_times, np.minimum(lo, hi), np.maximum(lo, hi)
+
+
+def _setup(problem: Problem, cfg: Config, q_clip: np.ndarray, frame_times: np.ndarray, lead_out: float):
+    """The spline basis, the sample grids, the solver and its initial guess for one time axis."""
+    J = problem.n_joints
+    t_end = float(frame_times[-1] + lead_out)
+    # 2. the spline basis and the sample grids
+    knots, cons_times, lo, hi = grids_and_bounds(problem, cfg, frame_times, lead_out)
     solver = _Solver(problem, cfg, knots, frame_times, cons_times, lo, hi)
     solver.set_bounds_x()
 

@@ -434,14 +434,9 @@ def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
 
 
 def _setup(problem: Problem, robot, cfg: Config, q_clip, frame_times, lead_out):
-    lim = problem.limits
     t_end = float(frame_times[-1] + lead_out)
-    knots = bspline.uniform_knots(t_end, cfg.knot_dt)
-    m_int = bspline.n_intervals(knots)
-    cons_times = np.linspace(0.0, t_end, m_int * cfg.constraint_per_knot + 1)
-    lo = np.minimum(lim.q_min + cfg.q_margin_rad, np.minimum(problem.q_start, problem.q_end))
-    hi = np.maximum(lim.q_max - cfg.q_margin_rad, np.maximum(problem.q_start, problem.q_end))
-    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, np.minimum(lo, hi), np.maximum(lo, hi))
+    knots, cons_times, lo, hi = alm.grids_and_bounds(problem, cfg, frame_times, lead_out)
+    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi)
     # initial guess: the quadratic part of the objective's minimum (q_c clipped, the pelvis at the
     # human's height), with alm's ridge; the ALM then moves the pelvis where balance needs it
     J, nfix = problem.n_joints, bspline.N_FIXED * solver.nJ
