@@ -28,12 +28,14 @@ ROWS_DIR = "rows"
 REJECTED_DIR = "rows-rejected"
 ID_COLUMNS = ["clip", "robot", "method", "controller", "status", "error", "run_key"]
 RETARGET_COLUMNS = ["solve_time_s", "iterations", "clip_duration_s", "motion_duration_s", "time_stretch"]
-TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at", "worker")
+TIMING_COLUMNS = ("solve_time_s", "sim_wall_time_s", "wall_time_s", "finished_at", "worker", "node")
 
 
 def is_timing(column: str) -> bool:
     """Columns that measure the machine, not the motion (left out of determinism checks)."""
     if column in TIMING_COLUMNS or column.endswith(("real_time_factor", "_build_s")):
+        return True
+    if "_us_" in column:  # the wbc's QP solve times (sim_wbc_qp_solve_us_median, ...)
         return True
     return "wall" in column  # wall_time_s, rollout_wall_time_s, log_wall_time_s, ...
 

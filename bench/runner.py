@@ -297,9 +297,14 @@ def _run_local(jobs: list[Job], on_row, execute: Execute, n_workers: int) -> Non
 
 
 def _ray_task(execute: Execute, job: Job, inputs: dict) -> tuple[dict, dict[str, bytes]]:
+    import ray.util
+
     from bench.rayship import run_shipped
 
-    return run_shipped(safe_execute, execute, job, inputs)
+    row, outputs = run_shipped(safe_execute, execute, job, inputs)
+    # the node's address, not its host name: the nodes of one machine share a host name
+    row["worker"] = f"ray:{ray.util.get_node_ip_address()}:{os.getpid()}"
+    return row, outputs
 
 
 def _ray_env() -> dict[str, str]:

@@ -6,71 +6,23 @@ that make a shared file system unnecessary, alone."""
 from __future__ import annotations
 
 import hashlib
-import os
-import socket
-import subprocess
-import sys
-import tempfile
-import time
 from pathlib import Path
 
 import pytest
 import test_runner_fakes
 from test_runner_fakes import fake_execute_files, register_fake_method
 
-from bench import rayship, runner
+from bench import raycluster, rayship, runner
 from bench.errors import BadInput
 from bench.jobs import Job
 from bench.suite import load_suite, resolve_clips
-
-RAY = Path(sys.executable).with_name("ray")
-HEAD, NODE = "127.0.0.2", "127.0.0.3"  # Ray maps 127.0.0.1 to the machine's network address
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HEAD, 0))
-        return s.getsockname()[1]
-
-
-def _start(args: list[str], log: Path) -> subprocess.Popen:
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    proc = subprocess.Popen([str(RAY), "start", "--block", "--num-cpus=1", *args], stdout=log.open("w"),
-                            stderr=subprocess.STDOUT, env=env)  # fmt: skip
-    deadline = time.monotonic() + 180
-    while "Ray runtime started" not in log.read_text():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError(f"ray start failed: {log.read_text()[-2000:]}")
-        time.sleep(0.5)
-    return proc
 
 
 @pytest.fixture(scope="module")
 def two_nodes(tmp_path_factory):
     pytest.importorskip("ray")
-    logs = tmp_path_factory.mktemp("ray")
-    port = _free_port()
-    head = _start(["--head", f"--node-ip-address={HEAD}", f"--port={port}", "--include-dashboard=false",
-                   "--disable-usage-stats"], logs / "head.log")  # fmt: skip
-    try:
-        node = _start([f"--address={HEAD}:{port}", f"--node-ip-address={NODE}"], logs / "node.log")
-    except Exception:
-        head.terminate()
-        raise
-    address = f"{HEAD}:{port}"
-    yield address
-    for proc in (node, head):  # SIGTERM: each `ray start --block` drains and stops what it started
-        proc.terminate()
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    # `ray start --head` leaves its address in Ray's temp folder, where a later plain ray.init()
-    # takes it for a running cluster: remove it once that cluster is gone
-    current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
-    if current.is_file() and current.read_text().strip() == address:
-        current.unlink()
+    with raycluster.two_nodes(tmp_path_factory.mktemp("ray")) as address:
+        yield address
 
 
 def _jobs(tmp_path: Path, n: int) -> list[Job]:
