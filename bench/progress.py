@@ -5,8 +5,8 @@ decides where it goes: the `retarget` / `replay` commands print it on stderr, a 
 it to the parent (so that a run killed by its deadline still names the stage it was in and keeps
 the figures computed before). With no listener it costs nothing.
 
-Stages, in order: clip, reference, solve, plan_check, fidelity (bench.pipeline), write, replay
-(bench.runjob).
+Stages, in order: clip, reference, solve, plan_check, fidelity (bench.pipeline), write, replay,
+log (bench.runjob; the rerun recording is written inside replay, the series file in log).
 """
 
 from __future__ import annotations

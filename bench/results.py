@@ -37,6 +37,8 @@ def is_timing(column: str) -> bool:
         return True
     if "_us_" in column:  # the wbc's QP solve times (sim_wbc_qp_solve_us_median, ...)
         return True
+    if column.startswith("cpu_") or column.endswith("_rss_mb"):  # bench.runjob's stage costs
+        return True
     return "wall" in column  # wall_time_s, rollout_wall_time_s, log_wall_time_s, ...
 
 

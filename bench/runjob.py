@@ -16,6 +16,8 @@ import functools
 import json
 import math
 import os
+import resource
+import time
 from pathlib import Path
 from typing import Any
 
@@ -43,17 +45,37 @@ def execute(job: Job) -> dict[str, Any]:
             row.update(status="failed", error=one_line(exc), failed_stage=tracker.name)
     if row.get("status") == "failed":
         row.setdefault("failed_stage", tracker.name)
+    row.update(tracker.costs())
     return row
 
 
 class _Stage:
-    """Remembers the stage the job is in."""
+    """Remembers the stage the job is in, and the CPU time each stage took (this process's user +
+    system time: what a stage costs, whatever else shares the machine). A stage served from the
+    worker's cache (the reference or plan of a clip x robot already computed) costs what the cache
+    lookup costs."""
 
     def __init__(self):
         self.name = "start"
+        self.since = time.process_time()
+        self.cpu: dict[str, float] = {}
 
     def __call__(self, name: str, info: dict[str, Any]) -> None:
+        self._close()
         self.name = name
+
+    def _close(self) -> None:
+        now = time.process_time()
+        self.cpu[self.name] = self.cpu.get(self.name, 0.0) + now - self.since
+        self.since = now
+
+    def costs(self) -> dict[str, float]:
+        """`cpu_<stage>_s` for every stage (clip ... replay, `start` = the job's setup) and the
+        worker's peak resident memory so far, `worker_max_rss_mb`."""
+        self._close()
+        row = {f"cpu_{stage}_s": s for stage, s in self.cpu.items()}
+        row["worker_max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+        return row
 
 
 class WorkerCache:
@@ -266,6 +288,7 @@ def _replay(job: Job, robot, motion, human) -> dict[str, Any]:
     if want_rrd and written.exists():
         os.replace(written, out / rrd_rel)
         row["rrd_path"] = rrd_rel.as_posix()
+    progress.stage("log")  # the rerun recording is written during the replay; here the series file
     series = _series(result)
     if want_series and series is not None:
         row["series_path"] = _save_series(out, job, series)
