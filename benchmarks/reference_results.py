@@ -44,16 +44,44 @@ def main() -> int:
             return res.returncode
     wall = time.monotonic() - t0
 
-    from bench.compare import compare_table, format_table
     from bench.results import read_table
 
     table = read_table(Path(args.out))
     meta = json.loads((Path(args.out) / "meta.json").read_text())
-    m, v, git = meta["machine"], meta["versions"], meta["git"]
-    counts = table["status"].value_counts().to_dict()
     lines = [
         f"# Reference results: the {args.suite} suite on the public clips",
         "",
+        *run_facts(table, meta, wall),
+        *[f"- {note}" for note in args.note],
+        "",
+        f"Regenerate with `python benchmarks/reference_results.py --suite {args.suite} --out FRESH_DIR` "
+        f"(it runs `mimicbench run --suite {args.suite} --clips ../shared/clips --out FRESH_DIR`, then writes this "
+        "file). Each grouping has three tables (plans: the 1 kHz plan check and the share of plans within "
+        "limits; imitation: the field's metrics of the plan against the human; replay: scored up to a fall, "
+        "ZMP margins over samples with support only), each with its legend under it; each cell median / worst.",
+        "",
+    ]
+    lines += comparison_tables(table)
+    bad = table[table["status"] == "failed"]
+    if len(bad):
+        lines += ["## Failed runs", ""]
+        lines += [
+            f"- {r.clip} / {r.robot} / {r.method} / {getattr(r, 'controller', 'held')}: {r.error}"
+            for r in bad.itertuples()
+        ]
+        lines.append("")
+    readme = Path(args.readme)
+    readme.parent.mkdir(parents=True, exist_ok=True)
+    readme.write_text("\n".join(lines))
+    print(f"reference_results: wrote {readme} ({len(table)} runs, {wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+def run_facts(table, meta: dict, wall: float) -> list[str]:
+    """The header's bullet lines: date, machine, code, versions, clips and statuses, wall time."""
+    m, v, git = meta["machine"], meta["versions"], meta["git"]
+    counts = table["status"].value_counts().to_dict()
+    return [
         f"- date: {time.strftime('%Y-%m-%d', time.gmtime())} (UTC)",
         f"- machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['system']}, Python {m['python']}",
         f"- code: mimicbench {v.get('mimicbench')} ({meta['code_version']}), git {git.get('commit')}"
@@ -66,15 +94,14 @@ def main() -> int:
         + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("ok", "not_converged", "infeasible", "failed")),
         f"- wall time of the suite run: {meta.get('elapsed_s', wall):.0f} s with {meta['workers']} workers "
         f"({meta.get('already_done', 0)} runs were already done in the run directory)",
-        *[f"- {note}" for note in args.note],
-        "",
-        f"Regenerate with `python benchmarks/reference_results.py --suite {args.suite} --out FRESH_DIR` "
-        f"(it runs `mimicbench run --suite {args.suite} --clips ../shared/clips --out FRESH_DIR`, then writes this "
-        "file). Each grouping has three tables (plans: the 1 kHz plan check and the share of plans within "
-        "limits; imitation: the field's metrics of the plan against the human; replay: scored up to a fall, "
-        "ZMP margins over samples with support only), each with its legend under it; each cell median / worst.",
-        "",
     ]
+
+
+def comparison_tables(table) -> list[str]:
+    """By method (all robots, then per robot) under each controller, by controller, by robot."""
+    from bench.compare import compare_table, format_table
+
+    lines: list[str] = []
     controllers = list(dict.fromkeys(table["controller"].fillna("held"))) if "controller" in table else ["held"]
     ctl = table["controller"].fillna("held") if "controller" in table else None
     for c in controllers:  # the plan tables repeat under each controller: the plans are the same
@@ -97,19 +124,7 @@ def main() -> int:
     if len(controllers) > 1:
         lines += ["## By controller", "", format_table(compare_table(table, "controller"), "controller", "md"), ""]
     lines += ["## By robot", "", format_table(compare_table(table, "robot"), "robot", "md"), ""]
-    bad = table[table["status"] == "failed"]
-    if len(bad):
-        lines += ["## Failed runs", ""]
-        lines += [
-            f"- {r.clip} / {r.robot} / {r.method} / {getattr(r, 'controller', 'held')}: {r.error}"
-            for r in bad.itertuples()
-        ]
-        lines.append("")
-    readme = Path(args.readme)
-    readme.parent.mkdir(parents=True, exist_ok=True)
-    readme.write_text("\n".join(lines))
-    print(f"reference_results: wrote {readme} ({len(table)} runs, {wall:.0f} s)", file=sys.stderr)
-    return 0
+    return lines
 
 
 if __name__ == "__main__":
