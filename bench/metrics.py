@@ -163,6 +163,19 @@ def signed_distance_batch(points_xy: np.ndarray, corners_xy: np.ndarray, active:
     return _distance_to_edges(p, c, act, hull_edges(c, act))
 
 
+def unique_rows(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(key, axis=0)'s first indices and inverse [T], for rows [T, K] that mostly repeat
+    their predecessor (a replay's feet and sole corners): runs of equal rows are collapsed first,
+    so the row sort sees one row a run (the same answer, ~10x faster at 1 kHz)."""
+    T = len(key)
+    if T == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    change = np.r_[True, np.any(key[1:] != key[:-1], axis=1)]
+    starts = np.flatnonzero(change)
+    _, first, inverse = np.unique(key[starts], axis=0, return_index=True, return_inverse=True)
+    return starts[first], inverse.reshape(-1)[np.cumsum(change) - 1]
+
+
 class ZmpTrace(NamedTuple):
     zmp_xy: np.ndarray  # [T, 2] CoP of all robot-floor contacts (NaN where no normal force)
     margin_m: np.ndarray  # [T] signed distance to the support polygon (+ inside)
@@ -196,8 +209,8 @@ def zmp_margins(
     grid = np.round(corners / quantum_m).astype(np.int64)
     grid[~feet] = 0
     key = np.concatenate([feet.astype(np.int64), grid.reshape(T, -1)], axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    edge = hull_edges(flat[first], active[first])[inverse.reshape(-1)]
+    first, inverse = unique_rows(key)
+    edge = hull_edges(flat[first], active[first])[inverse]
     margin = _distance_to_edges(zmp, flat, active, edge)
     return ZmpTrace(zmp, margin)
 

@@ -8,7 +8,7 @@ Entities (timeline `time`, seconds from the start of the replay):
   world/human/bones                LineStrips3D columns (the mocap skeleton, 50 Hz)
   world/zmp                        Points3D columns (ZMP / centre of pressure on the floor, 100 Hz)
   world/plan_zmp                   Points3D columns (the plan's rigid-body ZMP, robot standing still, 100 Hz)
-  world/support                    LineStrips3D columns (support polygon, 50 Hz)
+  world/support                    LineStrips3D columns (support polygon, 50 Hz, only where it changes)
   plots/torque_ratio/<chain>       Scalars: |tau demanded| / tau_max per joint of the chain (200 Hz);
                                    chains: torso_head, left_arm, right_arm (`chains`), one tab each
   plots/q/<chain>/<joint>          Scalars: q simulated and q planned, shoulders and elbows (200 Hz)
@@ -252,7 +252,10 @@ def _log_scene(rec: rr.RecordingStream, robot: Any, rm: Any, series: Any) -> Non
                 columns=rr.Points3D.columns(positions=pz[keep]),
             )
     strips, lengths = [], []
-    for poly in _support_polygons(series.corners_xy[rows], series.foot_contact[rows]):
+    polys = _support_polygons(series.corners_xy[rows], series.foot_contact[rows])
+    # only where the polygon changes: the viewer shows the latest one (most rows repeat it)
+    changed = [i for i, poly in enumerate(polys) if i == 0 or poly is not polys[i - 1]]
+    for poly in (polys[i] for i in changed):
         if len(poly):
             loop = np.vstack([poly, poly[:1]])
             strips.append(np.column_stack([loop, np.full(len(loop), 0.001)]))
@@ -263,7 +266,7 @@ def _log_scene(rec: rr.RecordingStream, robot: Any, rm: Any, series: Any) -> Non
         rec.log("world/support", rr.LineStrips3D.from_fields(colors=[[30, 110, 230, 255]]), static=True)
         rec.send_columns(
             "world/support",
-            indexes=[t],
+            indexes=[_time(series.times[rows][changed])],
             columns=rr.LineStrips3D.columns(strips=strips).partition(lengths),
         )
 
@@ -274,9 +277,9 @@ def _support_polygons(corners_xy: np.ndarray, feet: np.ndarray, quantum_m: float
     grid = np.round(corners_xy / quantum_m).astype(np.int64)
     grid[~feet] = 0
     key = np.concatenate([feet.astype(np.int64), grid.reshape(T, -1)], axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    first, inverse = mt.unique_rows(key)
     polys = [mt.support_polygon(corners_xy[t][feet[t]].reshape(-1, 2)) for t in first]
-    return [polys[i] for i in inverse.reshape(-1)]
+    return [polys[i] for i in inverse]
 
 
 def _log_human(rec: rr.RecordingStream, robot: Any, series: Any, human: Any, motion: Any) -> None:

@@ -508,16 +508,20 @@ def replay_self_contact(
         rows = rows[np.argsort(-pen[rows], kind="stable")][:max_steps]
         data = mujoco.MjData(model)
         floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor_geom)
+        deepest: dict[tuple[int, int], float] = {}
         for t in rows:
             data.qpos[:] = qpos[t]
             mujoco.mj_kinematics(model, data)
             mujoco.mj_collision(model, data)
-            for c in data.contact[: data.ncon]:
-                if floor in (c.geom1, c.geom2):
-                    continue
-                b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
-                key = "|".join(sorted((model.body(b1).name, model.body(b2).name)))
-                pairs[key] = max(pairs.get(key, 0.0), float(-c.dist))
+            con = data.contact  # the arrays of all contacts at once (one Python object a contact was slow)
+            g, d = con.geom.reshape(-1, 2), con.dist.reshape(-1)
+            robot = (g[:, 0] != floor) & (g[:, 1] != floor)
+            b = np.sort(model.geom_bodyid[g[robot]], axis=1)
+            for (b1, b2), depth in zip(b.tolist(), (-d[robot]).tolist(), strict=True):
+                deepest[b1, b2] = max(deepest.get((b1, b2), -np.inf), depth)
+        for (b1, b2), depth in deepest.items():
+            key = "|".join(sorted((model.body(b1).name, model.body(b2).name)))
+            pairs[key] = max(pairs.get(key, 0.0), depth)
     listed = sorted(pairs, key=lambda k: -pairs[k])
     return {
         "self_contact_steps": int(steps.sum()),

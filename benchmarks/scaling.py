@@ -10,6 +10,13 @@ Stages: reference (bench.reference.build_problem), solve (the method), plan_chec
 1 kHz check), replay (MuJoCo, `held` legs, no log) and log (the same replay with the rerun
 recording, minus the replay alone). The corpus' longest trial is 42.8 s, so the 64 s window is
 skipped when no clip is that long (said in the output).
+
+Two exponents per stage. `loglog` is the slope of log time against log L: short windows are
+dominated by fixed costs (the replay's 2 s of settling and holding, model set-up), which pull it
+below 1 even for a linear stage. `marginal` is k of time = a + b * L^k (least squares, a >= 0):
+the growth of the cost beyond its fixed part, the figure the goal (k <= 1.1) is about. Reference and
+solve are fitted against the window's length (the clip's seconds); plan check, replay and log
+against the motion's duration (alm and sequential re-time the clip slower: the plan is longer).
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 WINDOWS_S = (2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 STAGES = ("reference", "solve", "plan_check", "replay", "log")
+CLIP_STAGES = ("reference", "solve")  # fitted against the clip's length, the rest against the motion's
 
 
 def timed(fn, *args, **kwargs):
@@ -65,11 +73,28 @@ def one_window(human, robot, method_name: str, rrd_dir: Path) -> dict[str, float
 
 
 def fit(lengths: np.ndarray, times: np.ndarray) -> dict[str, float]:
-    """Slope of time = a + b L (s per motion-s) and the exponent of time ~ L^k (log-log fit)."""
+    """Slope of time = a + b L (s per motion-s), the log-log exponent and the marginal exponent k
+    of time = a + b L^k (a >= 0, b >= 0; see the module docstring)."""
+    from scipy.optimize import curve_fit
+
     b, a = np.polyfit(lengths, times, 1)
     ok = times > 0
     k = np.polyfit(np.log(lengths[ok]), np.log(times[ok]), 1)[0] if ok.sum() >= 2 else float("nan")
-    return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k)}
+    km = float("nan")
+    if len(np.unique(lengths)) >= 3 and times.max() > 0:
+        scale = float(times.max())  # fit in units of the largest time: well-conditioned
+
+        def model(L, a0, b0, k0):
+            return a0 + b0 * (L / lengths.max()) ** k0
+
+        try:
+            p, _ = curve_fit(
+                model, lengths, times / scale, p0=(0.1, 0.9, 1.0), bounds=([0, 0, 0.2], [np.inf, np.inf, 3.0])
+            )
+            km = float(p[2])
+        except (RuntimeError, ValueError):  # no convergence: reported as nan, never a guess
+            pass
+    return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k), "marginal_exponent": km}
 
 
 def main() -> int:
@@ -107,17 +132,25 @@ def main() -> int:
                         rows.append(r)
                         print(json.dumps(r), flush=True)
     fits = {}
-    print("\n| robot | method | stage | s per motion-s | exponent |\n|---|---|---|---:|---:|")
+    print(
+        "\n| robot | method | stage | CPU-s per s | fixed s | exponent (log-log) | exponent (marginal) |"
+        "\n|---|---|---|---:|---:|---:|---:|"
+    )
     for robot_name in args.robots.split(","):
         for method_name in args.methods.split(","):
             part = [r for r in rows if r["robot"] == robot_name and r["method"] == method_name and "solve" in r]
             if len(part) < 2:
                 continue
-            lengths = np.array([r["window_s"] for r in part])
+            clip_s = np.array([r["window_s"] for r in part])
+            motion_s = np.array([r["motion_s"] for r in part])
             for stage in STAGES:
+                lengths = clip_s if stage in CLIP_STAGES else motion_s
                 f = fit(lengths, np.array([r[stage] for r in part]))
                 fits[f"{robot_name}/{method_name}/{stage}"] = f
-                print(f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['exponent']:.2f} |")
+                print(
+                    f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['intercept_s']:.3f} "
+                    f"| {f['exponent']:.2f} | {f['marginal_exponent']:.2f} |"
+                )
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
     return 0
