@@ -213,6 +213,7 @@ class _Solver:
         ab_t = self.band.zeros()
         self.band.add_kron_diag(ab_t, r.span, r.bdd, wt)
         self.ab_metric = self.band.free(ab_t)
+        self._last = None  # (constraint basis, x, what the merit needs of x): see _at
         self.set_constraint_times(cons_times)
         self.collision = _collision(problem, cfg)
         self.col_q = None
@@ -415,18 +416,35 @@ class _Solver:
             self.stats["rnea_derivatives"] += n
         return A, Bv, M
 
+    def _at(self, x, need_grad: bool) -> tuple:
+        """What the merit needs of x alone (coefficients, frame and constraint samples, keypoints,
+        torques), computed once per x: the LM loop evaluates an accepted trial point again with
+        its gradient, and each outer iteration again with new multipliers (the same numbers:
+        only the multipliers and sigma differ). Keypoints are recomputed where Jacobians are
+        now needed, so P always comes from the same call as its Jacobian."""
+        hit = self._last
+        if hit is not None and hit[0] is self.cons and np.array_equal(hit[1], x):
+            C, qf, P, Jp, qdd_r, qs, vs, as_, tau = hit[2]
+            if need_grad and Jp is None:
+                P, Jp = self.keypoints(qf, True)
+        else:
+            C = self.coefs(x)
+            qf = bspline.evaluate(self.frames, C)
+            P, Jp = self.keypoints(qf, need_grad)
+            qdd_r = bspline.evaluate(self.reg, C, 2)
+            qs, vs, as_ = (bspline.evaluate(self.cons, C, nu) for nu in range(3))
+            tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
+            self.stats["rnea"] += len(qs)
+        out = (C, qf, P, Jp, qdd_r, qs, vs, as_, tau)
+        self._last = (self.cons, np.array(x, copy=True), out)
+        return out
+
     def evaluate(self, x, lam, rho, need_grad: bool):
         """Merit (eq. 13 with H = 0 by construction) and, if asked, its gradient and GN Hessian."""
-        C = self.coefs(x)
         f, c = self.frames, self.cons
-        qf = bspline.evaluate(f, C)
+        C, qf, P, Jp, qdd_r, qs, vs, as_, tau = self._at(x, need_grad)
         rq = qf - self.p.q_ref
-        P, Jp = self.keypoints(qf, need_grad)
         rp = (P - self.p.keypoints_ref).reshape(len(qf), -1)
-        qdd_r = bspline.evaluate(self.reg, C, 2)
-        qs, vs, as_ = (bspline.evaluate(c, C, nu) for nu in range(3))
-        tau = _rnea_all(self.model, self.data, qs, vs, as_, np.empty_like(qs))
-        self.stats["rnea"] += len(qs)
         lam = self.full_multipliers(lam)
         dist, dgrad = self.collision_distances(C, lam[3], need_grad)
         g = (
