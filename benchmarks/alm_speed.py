@@ -5,7 +5,9 @@
 Prints one table row per robot and gradient mode: status, wall and CPU time of the whole solve
 (re-timing, ALM, certification), iterations, final objective, pinocchio call counts, and the lower
 bound iterations x constraint samples x one computeRNEADerivatives. BLAS runs on one thread inside
-the method; run it on an idle machine for figures you quote.
+the method; run it on an idle machine for figures you quote. Ends with a markdown table: the solve's
+CPU time (the goal: <= 0.5 s on Talos) and the stages around it that are not part of it (the
+reference, the 1 kHz plan check, the self-collision plan check and its model build).
 """
 
 from __future__ import annotations
@@ -71,6 +73,42 @@ def _bare_solver(problem, cfg):
     return s
 
 
+def other_stages(human, robot, motion) -> dict[str, float]:
+    """CPU seconds of the stages around the solve (not in its time): the reference, the 1 kHz plan
+    check, and the self-collision plan check (its model built once per process, then the check)."""
+    from bench import selfcollision
+    from bench.plancheck import check_plan, sample_times
+
+    _, reference = timed(build_problem, human, robot)
+    problem = build_problem(human, robot)
+    _, plan_check = timed(check_plan, problem.model, problem.limits, motion)
+    sc = selfcollision.for_robot(robot)  # cached: alm built it already
+    if sc is None:
+        return {"reference": reference, "plan_check": plan_check, "selfcol_build": 0.0, "selfcol_check": 0.0}
+    _, build = timed(selfcollision._build, robot)  # the build alone, as each fresh process pays it once
+    _, check = timed(sc.check, motion.sample(sample_times(motion, 1000.0)).q)
+    return {"reference": reference, "plan_check": plan_check, "selfcol_build": build, "selfcol_check": check}
+
+
+def timed(fn, *args):
+    t = time.process_time()
+    out = fn(*args)
+    return out, time.process_time() - t
+
+
+def markdown(rows: list[tuple]) -> str:
+    head = (
+        "| robot | solve CPU s | solve wall s | iterations | status | reference CPU s | plan check CPU s "
+        "| self-collision model build s | self-collision check CPU s |\n|---|---:|---:|---:|---|---:|---:|---:|---:|"
+    )
+    lines = [
+        f"| {n} | {cpu:.3f} | {wall:.3f} | {it} | {st} | {o['reference']:.2f} | {o['plan_check']:.3f} "
+        f"| {o['selfcol_build']:.2f} | {o['selfcol_check']:.3f} |"
+        for n, cpu, wall, it, st, o in rows
+    ]
+    return "\n".join([head, *lines])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clip", default="cmu_05_04")
@@ -90,6 +128,7 @@ def main() -> None:
         f"{'objective':>10} {'samples':>7} {'rnea_d':>7} {'fd_rnea':>8} {'bound_s':>7} {'stretch':>7}"
     )
     print(header)
+    summary = []
     for name in args.robots.split(","):
         robot = load_robot(name)
         problem = build_problem(human, robot)
@@ -132,6 +171,8 @@ def main() -> None:
                 if best is None or wall < best[1]:
                     best = (r, wall, cpu, gt.seconds / max(1, gt.calls) * 1e3)
             r, wall, cpu, grad_ms = best
+            if mode == "analytic" and r.motion is not None:
+                summary.append((name, cpu, wall, r.iterations, r.status, other_stages(human, robot, r.motion)))
             lg = r.log
             calls = lg.get("pinocchio_calls", {})
             samples = lg.get("constraint_samples", 0)
@@ -158,6 +199,8 @@ def main() -> None:
             line += f", cpu x{rows['fd'][1] / rows['analytic'][1]:.1f}"
             line += f"; per gradient evaluation x{rows['fd'][2] / rows['analytic'][2]:.1f}"
         print(line)
+    print(f"\n10 s clip {paths[0].name}, analytic gradients, best of {args.repeat} solves (CPU time: this process)\n")
+    print(markdown(summary))
 
 
 if __name__ == "__main__":

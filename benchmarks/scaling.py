@@ -1,15 +1,16 @@
 """Cost of each stage against clip length: windows of 2, 4, 8, 16, 32 (and 64 where a clip is that
-long) seconds cut from the start of long corpus clips, each stage timed alone on one core, then a
-fit per stage of time = a + b * L (slope b: CPU seconds per motion second) and of log time against
-log L (the exponent; 1 = linear).
+long) seconds cut from the start of long corpus clips, each stage timed alone on one core (CPU
+time, the least of `--repeats` runs), then a fit per stage of time = a + b * L (slope b: CPU
+seconds per motion second) and the exponents below.
 
     python benchmarks/scaling.py --clips ../shared/corpus/cmu_subjects_01-09/01_06.bvh \\
-        --robots talos,g1 --methods kinematic,alm,sequential [--json out.json]
+        --robots talos,g1 --methods kinematic,alm,sequential [--repeats 2] [--json out.json]
 
-Stages: reference (bench.reference.build_problem), solve (the method), plan_check (the independent
-1 kHz check), replay (MuJoCo, `held` legs, no log) and log (the same replay with the rerun
-recording, minus the replay alone). The corpus' longest trial is 42.8 s, so the 64 s window is
-skipped when no clip is that long (said in the output).
+Stages: reference (bench.reference.build_problem, once per window: every method solves the same
+problem), solve (the method), plan_check (the independent 1 kHz check), replay (MuJoCo, `held`
+legs, no log) and log (bench.rrlog.write_replay of that replay's series: the rerun recording
+alone). The corpus' longest trial is 42.8 s, so the 64 s window is skipped when no clip is that
+long (said in the output).
 
 Two exponents per stage. `loglog` is the slope of log time against log L: short windows are
 dominated by fixed costs (the replay's 2 s of settling and holding, model set-up), which pull it
@@ -46,29 +47,40 @@ def timed(fn, *args, **kwargs):
     return out, time.process_time() - t0
 
 
-def one_window(human, robot, method_name: str, rrd_dir: Path) -> dict[str, float]:
+def best_of(repeats: int, fn, *args, **kwargs):
+    """fn's result and its least CPU time over `repeats` calls (the least disturbed by other load)."""
+    out, best = None, np.inf
+    for _ in range(max(1, repeats)):
+        out, t = timed(fn, *args, **kwargs)
+        best = min(best, t)
+    return out, best
+
+
+def one_window(human, robot, problem, method_name: str, rrd_dir: Path, repeats: int) -> dict[str, float]:
+    """The stages after the reference for one method on one window (each the best of `repeats`).
+    The log is the rerun recording of the replay's series alone (bench.rrlog.write_replay, as the
+    replay calls it), timed apart from the replay."""
     import methods
+    from bench import rrlog
     from bench.plancheck import check_plan
-    from bench.reference import build_problem
-    from bench.replay import replay
+    from bench.replay import replay, replay_model
 
     method = methods.get(method_name)
-    problem, t_ref = timed(build_problem, human, robot)
-    result, t_solve = timed(method.retarget, problem, methods.make_config(method, []))
+    result, t_solve = best_of(repeats, method.retarget, problem, methods.make_config(method, []))
     if result.motion is None:
         return {"status": result.status}
-    _, t_check = timed(check_plan, problem.model, problem.limits, result.motion)
-    _, t_replay = timed(replay, robot, result.motion, human=None, rrd_path=None)
+    _, t_check = best_of(repeats, check_plan, problem.model, problem.limits, result.motion)
+    rep, t_replay = best_of(repeats, replay, robot, result.motion, human=None, rrd_path=None)
     rrd = rrd_dir / f"{human.name}_{robot.name}_{method_name}.rrd"
-    _, t_logged = timed(replay, robot, result.motion, human=human, rrd_path=str(rrd))
+    rm = replay_model(robot)
+    _, t_log = best_of(repeats, rrlog.write_replay, rrd, robot, rm, rep.series, human=human, motion=result.motion)
     return {
         "status": result.status,
         "motion_s": float(result.motion.duration_s),
-        "reference": t_ref,
         "solve": t_solve,
         "plan_check": t_check,
         "replay": t_replay,
-        "log": max(0.0, t_logged - t_replay),
+        "log": t_log,
     }
 
 
@@ -103,9 +115,11 @@ def main() -> int:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--methods", default="kinematic,alm,sequential")
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in WINDOWS_S))
+    ap.add_argument("--repeats", type=int, default=2, help="each stage's least CPU time of this many runs")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     from bench.clips import load_clip
+    from bench.reference import build_problem
     from bench.robots import load_robot
 
     windows = [float(w) for w in args.windows.split(",")]
@@ -116,19 +130,23 @@ def main() -> int:
         print(f"# windows {skipped} s skipped: the longest clip given is {longest:.1f} s")
     windows = [w for w in windows if w not in skipped]
     rows = []
+    method_names = args.methods.split(",")
     with tempfile.TemporaryDirectory() as tmp:
         for robot_name in args.robots.split(","):
             robot = load_robot(robot_name)
-            for method_name in args.methods.split(","):
-                # warm-up, discarded: model compiles, caches and first imports are not per-second costs
-                one_window(humans[0].window(0.0, min(windows)), robot, method_name, Path(tmp))
-                for w in windows:
-                    for human in humans:
-                        if human.duration_s + 1e-6 < w:
-                            continue
-                        cut = human.window(0.0, w)
-                        r = one_window(cut, robot, method_name, Path(tmp))
-                        r.update(robot=robot_name, method=method_name, clip=human.name, window_s=w)
+            # warm-up, discarded: model compiles, caches and first imports are not per-second costs
+            warm = humans[0].window(0.0, min(windows))
+            for method_name in method_names:
+                one_window(warm, robot, build_problem(warm, robot), method_name, Path(tmp), 1)
+            for w in windows:
+                for human in humans:
+                    if human.duration_s + 1e-6 < w:
+                        continue
+                    cut = human.window(0.0, w)
+                    problem, t_ref = best_of(args.repeats, build_problem, cut, robot)  # one per window: every method's
+                    for method_name in method_names:
+                        r = one_window(cut, robot, problem, method_name, Path(tmp), args.repeats)
+                        r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=w)
                         rows.append(r)
                         print(json.dumps(r), flush=True)
     fits = {}
