@@ -1,6 +1,6 @@
 """Real-time factor of the replay (simulated seconds per wall-clock second), both robots, 1 kHz.
 
-    python benchmarks/replay_rtf.py [--seconds 10] [--repeats 3] [--rrd] [--profile]
+    python benchmarks/replay_rtf.py [--seconds 10] [--repeats 3] [--rrd] [--stages] [--variants] [--profile]
 
 The motion: the robot's rest posture with every arm joint swinging (0.3 rad, 0.5 Hz) for
 `--seconds`, after the default 1 s settling and before the 1 s hold. Reported per robot: the
@@ -9,6 +9,15 @@ with the replay's sensors), and the whole `bench.replay.replay` call (controls, 
 feed-forward, rollout, metrics; with `--rrd` also the rerun log). One core: MuJoCo's rollout runs
 in this thread. The best of `--repeats` runs is reported (the least disturbed by other load),
 as wall time and as this process's CPU time (steadier on a loaded machine).
+
+`--stages` adds, per robot, the CPU time of each part of the replay call per simulated step (timers
+wrapped around its stages: the rollout, scoring, the self-contact pairs, the ZMP margins, the
+controller's preparation, the RNEA feed-forward, the rerun log, ...).
+
+`--variants` adds, per robot, the rollout's CPU time per step under other MuJoCo settings of the
+same model, and how far each moves the physics from the model as built (max |qpos - qpos_built|
+over the replay, rad or m; the steps with a robot-robot and with a non-foot floor contact): the
+evidence for keeping the model's settings (see the issue 18 note).
 
 `--profile` adds, per robot, MuJoCo's own timers (`data.timer[mjTIMER_*]`, microseconds per step,
 averaged over a rollout of the swing motion stepped in Python with a timer callback: each
@@ -167,18 +176,162 @@ def profile(robot, motion: Motion, every: int = 20) -> None:
     print(f"  {robot.name} most frequent: {top}")
 
 
+def stages(robot, motion, repeats: int) -> None:
+    """CPU us per simulated step of each stage of `replay` (timers wrapped around them)."""
+    from bench import imitation, rrlog
+    from bench.replay import core, scoring
+    from bench.replay.controllers.held import Held
+
+    targets = (
+        (core, "run_controls", "rollout + trace"),
+        (scoring, "_self_contact", "self-contact pairs"),
+        (scoring.mt, "zmp_margins", "ZMP margins"),
+        (scoring.rs, "score_up_to_fall", "scoring up to the fall"),
+        (core, "score", "scoring (all, the three above included)"),
+        (Held, "prepare", "controller prepare"),
+        (core, "torques", "RNEA feed-forward"),
+        (imitation, "replay_imitation", "imitation metrics"),
+        (core, "_hands", "hand FK"),
+        (core, "timeline", "timeline"),
+        (rrlog, "write_replay", "rerun log"),
+    )
+    acc: collections.Counter = collections.Counter()
+    undo = []
+    for owner, name, label in targets:
+        fn = getattr(owner, name)
+
+        def timed(*a, _fn=fn, _label=label, **k):
+            t = time.process_time()
+            try:
+                return _fn(*a, **k)
+            finally:
+                acc[_label] += time.process_time() - t
+
+        setattr(owner, name, timed)
+        undo.append((owner, name, fn))
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.process_time()
+            for i in range(repeats):
+                m = replay(robot, motion, rrd_path=str(Path(tmp) / f"{i}.rrd")).metrics
+            total = time.process_time() - t0
+    finally:
+        for owner, name, fn in undo:
+            setattr(owner, name, fn)
+    steps = m["sim_time_s"] * m["rate_hz"] * repeats
+    print(f"\n{robot.name}: CPU us per simulated step, mean of {repeats} replays with the log\n")
+    print("| stage | CPU us/step |\n|---|---:|")
+    print(f"| whole replay call | {total / steps * 1e6:.1f} |")
+    for _, _, label in targets:
+        print(f"| {label} | {acc[label] / steps * 1e6:.1f} |")
+
+
+def _floor_soles_only(spec: mujoco.MjSpec) -> None:
+    for g in spec.geoms:
+        if g.name != "floor" and not g.name.endswith("_sole"):
+            g.contype, g.conaffinity = g.contype & ~1, g.conaffinity & ~1
+
+
+def _no_robot_robot(spec: mujoco.MjSpec) -> None:
+    for g in spec.geoms:
+        if g.name != "floor" and g.contype & 1:
+            g.contype, g.conaffinity = 1, 0  # still meets the floor (its conaffinity 1), never the robot
+
+
+def _options(**kw):
+    def apply(spec: mujoco.MjSpec) -> None:
+        for k, v in kw.items():
+            setattr(spec.option, k, v)
+
+    return apply
+
+
+def _disable(bit):
+    def apply(spec: mujoco.MjSpec) -> None:
+        spec.option.disableflags |= int(bit)
+
+    return apply
+
+
+def _hulls(n: int):
+    def apply(spec: mujoco.MjSpec) -> None:
+        for mesh in spec.meshes:
+            mesh.maxhullvert = n
+
+    return apply
+
+
+VARIANTS = (
+    ("as built", lambda spec: None),
+    ("no robot-robot contact", _no_robot_robot),
+    ("floor meets the soles only", _floor_soles_only),
+    ("iterations 20, ls 10, tolerance 1e-6", _options(iterations=20, ls_iterations=10, tolerance=1e-6)),
+    ("multi-point convex contacts off", _disable(mujoco.mjtDisableBit.mjDSBL_MULTICCD)),
+    ("convex hulls of <= 64 vertices", _hulls(64)),
+    ("Euler integrator", _options(integrator=mujoco.mjtIntegrator.mjINT_EULER)),
+)
+
+
+def variants(robot, motion, repeats: int) -> None:
+    """The replay's own controls rolled out under other MuJoCo settings (see the module docstring)."""
+    from mujoco import rollout
+
+    from bench.replay import core
+    from bench.replay.model import ReplayModel, robot_layout
+
+    grabbed = {}
+    orig = core.run_controls
+
+    def grab(rm, s0, ctrl, q_ref):
+        grabbed.update(s0=s0, ctrl=ctrl)
+        return orig(rm, s0, ctrl, q_ref)
+
+    core.run_controls = grab
+    try:
+        replay(robot, motion)
+    finally:
+        core.run_controls = orig
+    s0, ctrl = grabbed["s0"][None], grabbed["ctrl"][None]
+    print(f"\n{robot.name}: the rollout under other MuJoCo settings (CPU, least of {repeats})\n")
+    print("| setting | CPU us/step | max abs dqpos | robot-robot contact steps | non-foot floor contact steps |")
+    print("|---|---:|---:|---:|---:|")
+    base = None
+    for label, change in VARIANTS:
+        spec = robot.mj_spec()
+        change(spec)
+        rm = ReplayModel(spec, robot_layout(robot))
+        best = np.inf
+        for _ in range(repeats):
+            t = time.process_time()
+            state, sd = rollout.rollout(rm.model, rm.data, s0, ctrl)
+            best = min(best, time.process_time() - t)
+        qpos, sd = state[0][:, rm.qpos_in_state], sd[0]
+        base = qpos if base is None else base
+        sens = rm.sensors
+        self_steps = int(np.count_nonzero(sd[:, sens.self_contact.start]))
+        non_foot = sd[:, sens.floor_wrench.start] - sd[:, sens.foot_found].sum(axis=1)
+        print(
+            f"| {label} | {best / len(ctrl[0]) * 1e6:.1f} | {np.abs(qpos - base).max():.3g} | {self_steps} "
+            f"| {int(np.count_nonzero(non_foot))} |"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rrd", action="store_true", help="also write the rerun log (timed)")
     ap.add_argument("--profile", action="store_true", help="MuJoCo's per-phase timers and contact pairs")
+    ap.add_argument("--stages", action="store_true", help="CPU per step of each stage of the replay call")
+    ap.add_argument("--variants", action="store_true", help="the rollout under other MuJoCo settings")
     args = ap.parse_args()
-    print(f"# load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    load = os.getloadavg()[0]
+    print(f"load average {load:.2f} on {os.cpu_count()} cores; {args.seconds:g} s swing, best of {args.repeats}\n")
     print(
-        f"{'robot':8} {'mj_step us':>10} {'rollout us/step':>15} {'replay RTF':>10} "
-        f"{'CPU RTF':>8} {'CPU us/step':>11} {'log s':>7}  fell"
+        "| robot | mj_step us | rollout us/step | replay RTF (wall) | CPU RTF | CPU us/step | log s (wall) | fell |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---|"
     )
+    extra = []
     for name in robot_names():
         robot = load_robot(name)
         replay_model(robot)  # compile once, not timed
@@ -196,12 +349,18 @@ def main() -> None:
         steps = best["sim_time_s"] * best["rate_hz"]
         log = best.get("log_wall_time_s")
         print(
-            f"{name:8} {bare:10.1f} {best['rollout_wall_time_s'] / steps * 1e6:15.1f} "
-            f"{best['real_time_factor']:10.1f} {best['sim_time_s'] / cpu:8.1f} {cpu / steps * 1e6:11.1f} "
-            f"{'-' if log is None else f'{log:7.3f}':>7}  {best['fell']}"
+            f"| {name} | {bare:.1f} | {best['rollout_wall_time_s'] / steps * 1e6:.1f} | "
+            f"{best['real_time_factor']:.1f} | {best['sim_time_s'] / cpu:.1f} | {cpu / steps * 1e6:.1f} | "
+            f"{'-' if log is None else f'{log:.3f}'} | {best['fell']} |"
         )
+        if args.stages:
+            extra.append(lambda robot=robot, motion=motion: stages(robot, motion, args.repeats))
+        if args.variants:
+            extra.append(lambda robot=robot, motion=motion: variants(robot, motion, args.repeats))
         if args.profile:
-            profile(robot, motion)
+            extra.append(lambda robot=robot, motion=motion: profile(robot, motion))
+    for fn in extra:
+        fn()
 
 
 if __name__ == "__main__":
