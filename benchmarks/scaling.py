@@ -10,7 +10,7 @@ Stages: reference (bench.reference.build_problem, once per window: every method 
 problem), solve (the method), plan_check (the independent 1 kHz check), replay (MuJoCo, `held`
 legs, no log) and log (bench.rrlog.write_replay of that replay's series: the rerun recording
 alone). The corpus' longest trial is 42.8 s, so the 64 s window is skipped when no clip is that
-long (said in the output).
+long (said in the output). The second half of the longest window is run too (`print_additivity`).
 
 Two exponents per stage. `loglog` is the slope of log time against log L: short windows are
 dominated by fixed costs (the replay's 2 s of settling and holding, model set-up), which pull it
@@ -109,6 +109,49 @@ def fit(lengths: np.ndarray, times: np.ndarray) -> dict[str, float]:
     return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k), "marginal_exponent": km}
 
 
+def second_halves(humans, robot, robot_name, method_names, longest_w, tmp: Path, repeats: int) -> list[dict]:
+    """The window [W/2, W] of each clip as long as the longest window W (for `print_additivity`)."""
+    from bench.reference import build_problem
+
+    out = []
+    for human in humans:
+        if human.duration_s + 1e-6 < longest_w:
+            continue
+        cut = human.window(longest_w / 2, longest_w)
+        problem, t_ref = best_of(repeats, build_problem, cut, robot)
+        for method_name in method_names:
+            r = one_window(cut, robot, problem, method_name, tmp, repeats)
+            r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=longest_w / 2)
+            r["half"] = True
+            out.append(r)
+            print(json.dumps(r), flush=True)
+    return out
+
+
+def print_additivity(rows: list[dict], w: float) -> None:
+    """Content-free linearity: the window [0, W] against its halves [0, W/2] and [W/2, W] of the
+    same clip. Prefix windows of one clip mix length with content (its later seconds may be
+    harder), which moves a fitted exponent; the halves hold the same seconds as the whole. A
+    stage linear in length with a fixed cost gives ratio < 1; cost ~ L^k alone gives 2^(k-1)
+    (k = 1.1: 1.07)."""
+    print(f"\n| robot | method | stage | [0, {w / 2:g}] s | [{w / 2:g}, {w:g}] s | [0, {w:g}] s | whole / halves |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    for whole in (r for r in rows if r["window_s"] == w and not r["half"] and "solve" in r):
+        same = [
+            r for r in rows if (r["robot"], r["method"], r["clip"]) == (whole["robot"], whole["method"], whole["clip"])
+        ]
+        first = next((r for r in same if r["window_s"] == w / 2 and not r["half"] and "solve" in r), None)
+        second = next((r for r in same if r["half"] and "solve" in r), None)
+        if first is None or second is None:
+            continue
+        for stage in STAGES:
+            a, b, c = first[stage], second[stage], whole[stage]
+            print(
+                f"| {whole['robot']} | {whole['method']} | {stage} | {a:.3f} | {b:.3f} | {c:.3f} | "
+                f"{c / max(a + b, 1e-12):.2f} |"
+            )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", nargs="+", required=True, type=Path)
@@ -147,8 +190,10 @@ def main() -> int:
                     for method_name in method_names:
                         r = one_window(cut, robot, problem, method_name, Path(tmp), args.repeats)
                         r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=w)
+                        r["half"] = False
                         rows.append(r)
                         print(json.dumps(r), flush=True)
+            rows += second_halves(humans, robot, robot_name, method_names, max(windows), Path(tmp), args.repeats)
     fits = {}
     print(
         "\n| robot | method | stage | CPU-s per s | fixed s | exponent (log-log) | exponent (marginal) |"
@@ -156,7 +201,11 @@ def main() -> int:
     )
     for robot_name in args.robots.split(","):
         for method_name in args.methods.split(","):
-            part = [r for r in rows if r["robot"] == robot_name and r["method"] == method_name and "solve" in r]
+            part = [
+                r
+                for r in rows
+                if r["robot"] == robot_name and r["method"] == method_name and "solve" in r and not r["half"]
+            ]
             if len(part) < 2:
                 continue
             clip_s = np.array([r["window_s"] for r in part])
@@ -169,6 +218,7 @@ def main() -> int:
                     f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['intercept_s']:.3f} "
                     f"| {f['exponent']:.2f} | {f['marginal_exponent']:.2f} |"
                 )
+    print_additivity(rows, max(windows))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
     return 0
