@@ -37,9 +37,10 @@ _POOLS: dict[int, tuple[pin.Model, pin.ModelPool]] = {}
 
 
 def _pool(model: pin.Model) -> pin.ModelPool:
-    """One single-thread ModelPool (a copy of the model and a data) per model, built once."""
+    """One single-thread ModelPool (a copy of the model and a data) per model; built again when the
+    model was changed since (gravity, inertias, ...: the copy is compared, ~10 us)."""
     hit = _POOLS.get(id(model))
-    if hit is None or hit[0] is not model:
+    if hit is None or hit[0] is not model or hit[1].getModel(0) != model:
         hit = _POOLS[id(model)] = (model, pin.ModelPool(model, 1))
     return hit[1]
 

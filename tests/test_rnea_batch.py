@@ -29,3 +29,13 @@ def test_batched_torques_equal_rnea_row_by_row(name: str) -> None:
     np.testing.assert_array_equal(strided, expected)
     np.testing.assert_array_equal(torques(model, q[::2], v[::2], a[::2]), expected[::2])  # strided inputs
     assert torques(model, q[:0], v[:0], a[:0]).shape == (0, model.nv)
+
+
+def test_a_model_changed_after_its_first_batch_is_used_as_changed() -> None:
+    model = load_robot("g1").upper_model.copy()
+    q = np.zeros((3, model.nq))
+    v = a = np.zeros((3, model.nv))
+    before = torques(model, q, v, a)
+    model.gravity = pin.Motion(np.zeros(6))  # no gravity: at rest, no torque
+    np.testing.assert_array_equal(torques(model, q, v, a), 0.0)
+    assert np.abs(before).max() > 1.0
