@@ -1,15 +1,23 @@
 """Cost of each stage against clip length: windows of 2, 4, 8, 16, 32 (and 64 where a clip is that
-long) seconds cut from the start of long corpus clips, each stage timed alone on one core, then a
-fit per stage of time = a + b * L (slope b: CPU seconds per motion second) and of log time against
-log L (the exponent; 1 = linear).
+long) seconds cut from the start of long corpus clips, each stage timed alone on one core (CPU
+time, the least of `--repeats` runs), then a fit per stage of time = a + b * L (slope b: CPU
+seconds per motion second) and the exponents below.
 
     python benchmarks/scaling.py --clips ../shared/corpus/cmu_subjects_01-09/01_06.bvh \\
-        --robots talos,g1 --methods kinematic,alm,sequential [--json out.json]
+        --robots talos,g1 --methods kinematic,alm,sequential [--repeats 2] [--json out.json]
 
-Stages: reference (bench.reference.build_problem), solve (the method), plan_check (the independent
-1 kHz check), replay (MuJoCo, `held` legs, no log) and log (the same replay with the rerun
-recording, minus the replay alone). The corpus' longest trial is 42.8 s, so the 64 s window is
-skipped when no clip is that long (said in the output).
+Stages: reference (bench.reference.build_problem, once per window: every method solves the same
+problem), solve (the method), plan_check (the independent 1 kHz check), replay (MuJoCo, `held`
+legs, no log) and log (bench.rrlog.write_replay of that replay's series: the rerun recording
+alone). The corpus' longest trial is 42.8 s, so the 64 s window is skipped when no clip is that
+long (said in the output). The second half of the longest window is run too (`print_additivity`).
+
+Two exponents per stage. `loglog` is the slope of log time against log L: short windows are
+dominated by fixed costs (the replay's 2 s of settling and holding, model set-up), which pull it
+below 1 even for a linear stage. `marginal` is k of time = a + b * L^k (least squares, a >= 0):
+the growth of the cost beyond its fixed part, the figure the goal (k <= 1.1) is about. Reference and
+solve are fitted against the window's length (the clip's seconds); plan check, replay and log
+against the motion's duration (alm and sequential re-time the clip slower: the plan is longer).
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 WINDOWS_S = (2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 STAGES = ("reference", "solve", "plan_check", "replay", "log")
+CLIP_STAGES = ("reference", "solve")  # fitted against the clip's length, the rest against the motion's
 
 
 def timed(fn, *args, **kwargs):
@@ -38,38 +47,109 @@ def timed(fn, *args, **kwargs):
     return out, time.process_time() - t0
 
 
-def one_window(human, robot, method_name: str, rrd_dir: Path) -> dict[str, float]:
+def best_of(repeats: int, fn, *args, **kwargs):
+    """fn's result and its least CPU time over `repeats` calls (the least disturbed by other load)."""
+    out, best = None, np.inf
+    for _ in range(max(1, repeats)):
+        out, t = timed(fn, *args, **kwargs)
+        best = min(best, t)
+    return out, best
+
+
+def one_window(human, robot, problem, method_name: str, rrd_dir: Path, repeats: int) -> dict[str, float]:
+    """The stages after the reference for one method on one window (each the best of `repeats`).
+    The log is the rerun recording of the replay's series alone (bench.rrlog.write_replay, as the
+    replay calls it), timed apart from the replay."""
     import methods
+    from bench import rrlog
     from bench.plancheck import check_plan
-    from bench.reference import build_problem
-    from bench.replay import replay
+    from bench.replay import replay, replay_model
 
     method = methods.get(method_name)
-    problem, t_ref = timed(build_problem, human, robot)
-    result, t_solve = timed(method.retarget, problem, methods.make_config(method, []))
+    result, t_solve = best_of(repeats, method.retarget, problem, methods.make_config(method, []))
     if result.motion is None:
         return {"status": result.status}
-    _, t_check = timed(check_plan, problem.model, problem.limits, result.motion)
-    _, t_replay = timed(replay, robot, result.motion, human=None, rrd_path=None)
+    _, t_check = best_of(repeats, check_plan, problem.model, problem.limits, result.motion)
+    rep, t_replay = best_of(repeats, replay, robot, result.motion, human=None, rrd_path=None)
     rrd = rrd_dir / f"{human.name}_{robot.name}_{method_name}.rrd"
-    _, t_logged = timed(replay, robot, result.motion, human=human, rrd_path=str(rrd))
+    rm = replay_model(robot)
+    _, t_log = best_of(repeats, rrlog.write_replay, rrd, robot, rm, rep.series, human=human, motion=result.motion)
     return {
         "status": result.status,
         "motion_s": float(result.motion.duration_s),
-        "reference": t_ref,
         "solve": t_solve,
         "plan_check": t_check,
         "replay": t_replay,
-        "log": max(0.0, t_logged - t_replay),
+        "log": t_log,
     }
 
 
 def fit(lengths: np.ndarray, times: np.ndarray) -> dict[str, float]:
-    """Slope of time = a + b L (s per motion-s) and the exponent of time ~ L^k (log-log fit)."""
+    """Slope of time = a + b L (s per motion-s), the log-log exponent and the marginal exponent k
+    of time = a + b L^k (a >= 0, b >= 0; see the module docstring)."""
+    from scipy.optimize import curve_fit
+
     b, a = np.polyfit(lengths, times, 1)
     ok = times > 0
     k = np.polyfit(np.log(lengths[ok]), np.log(times[ok]), 1)[0] if ok.sum() >= 2 else float("nan")
-    return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k)}
+    km = float("nan")
+    if len(np.unique(lengths)) >= 3 and times.max() > 0:
+        scale = float(times.max())  # fit in units of the largest time: well-conditioned
+
+        def model(L, a0, b0, k0):
+            return a0 + b0 * (L / lengths.max()) ** k0
+
+        try:
+            p, _ = curve_fit(
+                model, lengths, times / scale, p0=(0.1, 0.9, 1.0), bounds=([0, 0, 0.2], [np.inf, np.inf, 3.0])
+            )
+            km = float(p[2])
+        except (RuntimeError, ValueError):  # no convergence: reported as nan, never a guess
+            pass
+    return {"intercept_s": float(a), "slope_s_per_s": float(b), "exponent": float(k), "marginal_exponent": km}
+
+
+def second_halves(humans, robot, robot_name, method_names, longest_w, tmp: Path, repeats: int) -> list[dict]:
+    """The window [W/2, W] of each clip as long as the longest window W (for `print_additivity`)."""
+    from bench.reference import build_problem
+
+    out = []
+    for human in humans:
+        if human.duration_s + 1e-6 < longest_w:
+            continue
+        cut = human.window(longest_w / 2, longest_w)
+        problem, t_ref = best_of(repeats, build_problem, cut, robot)
+        for method_name in method_names:
+            r = one_window(cut, robot, problem, method_name, tmp, repeats)
+            r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=longest_w / 2)
+            r["half"] = True
+            out.append(r)
+            print(json.dumps(r), flush=True)
+    return out
+
+
+def print_additivity(rows: list[dict], w: float) -> None:
+    """Content-free linearity: the window [0, W] against its halves [0, W/2] and [W/2, W] of the
+    same clip. Prefix windows of one clip mix length with content (its later seconds may be
+    harder), which moves a fitted exponent; the halves hold the same seconds as the whole. A
+    stage linear in length with a fixed cost gives ratio < 1; cost ~ L^k alone gives 2^(k-1)
+    (k = 1.1: 1.07)."""
+    print(f"\n| robot | method | stage | [0, {w / 2:g}] s | [{w / 2:g}, {w:g}] s | [0, {w:g}] s | whole / halves |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    for whole in (r for r in rows if r["window_s"] == w and not r["half"] and "solve" in r):
+        same = [
+            r for r in rows if (r["robot"], r["method"], r["clip"]) == (whole["robot"], whole["method"], whole["clip"])
+        ]
+        first = next((r for r in same if r["window_s"] == w / 2 and not r["half"] and "solve" in r), None)
+        second = next((r for r in same if r["half"] and "solve" in r), None)
+        if first is None or second is None:
+            continue
+        for stage in STAGES:
+            a, b, c = first[stage], second[stage], whole[stage]
+            print(
+                f"| {whole['robot']} | {whole['method']} | {stage} | {a:.3f} | {b:.3f} | {c:.3f} | "
+                f"{c / max(a + b, 1e-12):.2f} |"
+            )
 
 
 def main() -> int:
@@ -78,9 +158,11 @@ def main() -> int:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--methods", default="kinematic,alm,sequential")
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in WINDOWS_S))
+    ap.add_argument("--repeats", type=int, default=2, help="each stage's least CPU time of this many runs")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     from bench.clips import load_clip
+    from bench.reference import build_problem
     from bench.robots import load_robot
 
     windows = [float(w) for w in args.windows.split(",")]
@@ -91,33 +173,52 @@ def main() -> int:
         print(f"# windows {skipped} s skipped: the longest clip given is {longest:.1f} s")
     windows = [w for w in windows if w not in skipped]
     rows = []
+    method_names = args.methods.split(",")
     with tempfile.TemporaryDirectory() as tmp:
         for robot_name in args.robots.split(","):
             robot = load_robot(robot_name)
-            for method_name in args.methods.split(","):
-                # warm-up, discarded: model compiles, caches and first imports are not per-second costs
-                one_window(humans[0].window(0.0, min(windows)), robot, method_name, Path(tmp))
-                for w in windows:
-                    for human in humans:
-                        if human.duration_s + 1e-6 < w:
-                            continue
-                        cut = human.window(0.0, w)
-                        r = one_window(cut, robot, method_name, Path(tmp))
-                        r.update(robot=robot_name, method=method_name, clip=human.name, window_s=w)
+            # warm-up, discarded: model compiles, caches and first imports are not per-second costs
+            warm = humans[0].window(0.0, min(windows))
+            for method_name in method_names:
+                one_window(warm, robot, build_problem(warm, robot), method_name, Path(tmp), 1)
+            for w in windows:
+                for human in humans:
+                    if human.duration_s + 1e-6 < w:
+                        continue
+                    cut = human.window(0.0, w)
+                    problem, t_ref = best_of(args.repeats, build_problem, cut, robot)  # one per window: every method's
+                    for method_name in method_names:
+                        r = one_window(cut, robot, problem, method_name, Path(tmp), args.repeats)
+                        r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=w)
+                        r["half"] = False
                         rows.append(r)
                         print(json.dumps(r), flush=True)
+            rows += second_halves(humans, robot, robot_name, method_names, max(windows), Path(tmp), args.repeats)
     fits = {}
-    print("\n| robot | method | stage | s per motion-s | exponent |\n|---|---|---|---:|---:|")
+    print(
+        "\n| robot | method | stage | CPU-s per s | fixed s | exponent (log-log) | exponent (marginal) |"
+        "\n|---|---|---|---:|---:|---:|---:|"
+    )
     for robot_name in args.robots.split(","):
         for method_name in args.methods.split(","):
-            part = [r for r in rows if r["robot"] == robot_name and r["method"] == method_name and "solve" in r]
+            part = [
+                r
+                for r in rows
+                if r["robot"] == robot_name and r["method"] == method_name and "solve" in r and not r["half"]
+            ]
             if len(part) < 2:
                 continue
-            lengths = np.array([r["window_s"] for r in part])
+            clip_s = np.array([r["window_s"] for r in part])
+            motion_s = np.array([r["motion_s"] for r in part])
             for stage in STAGES:
+                lengths = clip_s if stage in CLIP_STAGES else motion_s
                 f = fit(lengths, np.array([r[stage] for r in part]))
                 fits[f"{robot_name}/{method_name}/{stage}"] = f
-                print(f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['exponent']:.2f} |")
+                print(
+                    f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['intercept_s']:.3f} "
+                    f"| {f['exponent']:.2f} | {f['marginal_exponent']:.2f} |"
+                )
+    print_additivity(rows, max(windows))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
     return 0
