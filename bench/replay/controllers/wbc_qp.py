@@ -17,6 +17,7 @@ Solver: DAQP (dual active set; ~0.1 ms for this size).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -36,6 +37,8 @@ class Gains:
     w_legs: float = 1e-2
     w_force: float = 1e-3  # on the corner edge weights (in units of an even share of the weight)
     w_accel: float = 1e-6  # regularisation of every acceleration
+    w_angmom: float = 0.0  # the centroidal angular momentum (per unit mass) damped toward zero
+    kd_angmom: float = 10.0
     kp_foot: float = 400.0
     kp_com: float = 60.0
     kp_pelvis: float = 200.0
@@ -60,7 +63,12 @@ class Solution(NamedTuple):
 
 
 class TaskSpaceId:
-    """The QP of one robot: its model, its sole corners, edge directions and effort limits."""
+    """The QP of one robot: its model, its sole corners, edge directions and effort limits.
+
+    x = [w (K E), a (nv)]: the edge weights first, so that DAQP reads their bounds as simple
+    bounds. Every matrix is allocated once; each solve fills them in place. Only the feet, the
+    centre of mass and the angular momentum are dense task rows; the pelvis, upper-body and leg
+    tasks select single accelerations, so they add to H's diagonal only."""
 
     def __init__(
         self,
@@ -78,16 +86,38 @@ class TaskSpaceId:
         self.corners = [np.asarray(c, float) for c in corners]
         self.edges = np.asarray(edges, float)  # [E, 3]
         self.effort = np.asarray(effort, float)  # [nv - 6]
-        self.upper_v, self.legs_v = upper_v, legs_v
-        self.g = gains
+        self.upper_v, self.legs_v = np.asarray(upper_v), np.asarray(legs_v)
+        self.g = g = gains
         self.K = sum(len(c) for c in self.corners)
-        self.nv = model.nv
-        self.nx = self.nv + self.K * len(self.edges)
+        self.nv = nv = model.nv
+        self.nb = nb = self.K * len(self.edges)
+        self.nx = nb + nv
+        self.gravity = float(np.linalg.norm(model.gravity.linear))
         # edge weights in units of an even share of the weight: a well-scaled QP
         self.force_unit = model_weight(model) / self.K
-        self.order = np.r_[np.arange(self.nv, self.nx), np.arange(self.nv)]
         self.support: Polygon | None = None  # set by the controller once the feet are known
         self.mu_diamond = float(np.linalg.norm(self.edges[0, :2]) / self.edges[0, 2])
+        # the selection tasks' weights on H's acceleration diagonal (pelvis, upper body, legs)
+        self.diag_w = np.full(nv, g.w_accel)
+        self.diag_w[3:6] += g.w_pelvis
+        self.diag_w[self.upper_v] += g.w_upper
+        self.diag_w[self.legs_v] += g.w_legs
+        self.mass = model_mass(model)
+        self.H = np.zeros((self.nx, self.nx))
+        self.H[:nb, :nb] = g.w_force * np.eye(nb)
+        self.f = np.zeros(self.nx)
+        self.dyn = np.zeros((nv, self.nx))  # [-G, M]: M a - G w = tau_full - h
+        self.lo = np.r_[np.zeros(nb), np.zeros(nv)]
+        self.hi = np.r_[np.full(nb, np.inf), np.zeros(nv)]
+        self.sense = np.zeros(nb + nv, dtype=np.int32)
+        self.sense[nb : nb + 6] = 5  # equalities
+        n_dense = 6 * len(foot_frames) + 6
+        self.D = np.zeros((n_dense, nv))  # the dense task rows: feet, centre of mass, angular momentum
+        self.bd = np.zeros(n_dense)
+        self.wd = np.r_[np.full(6 * len(foot_frames), g.w_foot), np.full(3, g.w_com), np.full(3, g.w_angmom)]
+        self.Jc = np.empty((self.K, 3, nv))  # corner Jacobians, world axes
+        self.target = np.zeros(nv)  # the selection tasks' acceleration targets
+        self.il = np.tril_indices(nv, -1)
 
     def solve(
         self,
@@ -100,83 +130,74 @@ class TaskSpaceId:
         legs_ref: np.ndarray,
     ) -> Solution:
         """The torques for state (q, v) (pinocchio) and the references of each task."""
-        import time
-
-        model, data, g = self.model, self.data, self.g
-        nv, nx = self.nv, self.nx
-        pin.computeAllTerms(model, data, q, v)
-        M = np.triu(data.M) + np.triu(data.M, 1).T
-        h = data.nle.copy()
-        Jcom, com, vcom = data.Jcom.copy(), data.com[0].copy(), data.vcom[0].copy()
-        pin.centerOfMass(model, data, q, v, np.zeros(nv))  # the drift J'v of the centre of mass
-        com_drift = data.acom[0].copy()
+        model, data, nb, nv = self.model, self.data, self.nb, self.nv
+        pin.computeAllTerms(model, data, q, v)  # M (upper triangle), h, joint Jacobians, centre of mass
+        M = data.M
+        M[self.il] = M.T[self.il]
+        h = data.nle
+        com, vcom = data.com[0].copy(), data.vcom[0].copy()
+        self.D[-6:-3] = data.Jcom
+        pin.computeCentroidalMapTimeVariation(model, data, q, v)  # Ag, dAg (and hg) at (q, v)
+        self.D[-3:] = data.Ag[3:] / self.mass
+        L_drift = data.dAg[3:] @ v / self.mass
+        L = data.hg.angular / self.mass
+        pin.centerOfMass(model, data, q, v, np.zeros(nv))  # the drifts J'v (data.a with a = 0)
         pin.updateFramePlacements(model, data)
-        rows_A, rows_b, weights = [], [], []
-
-        def task(A: np.ndarray, b: np.ndarray, w: float) -> None:
-            rows_A.append(A)
-            rows_b.append(b)
-            weights.append(np.full(len(b), w))
-
-        Jc = np.empty((self.K, 3, nv))  # corner Jacobians, world axes
-        k = 0
-        for f, cs, ref in zip(self.feet, self.corners, feet_ref, strict=True):
-            J6 = pin.getFrameJacobian(model, data, f, pin.LOCAL)
-            drift = pin.getFrameAcceleration(model, data, f, pin.LOCAL).vector
-            vf = pin.getFrameVelocity(model, data, f, pin.LOCAL).vector
-            err = pin.log6(ref.actInv(data.oMf[f])).vector
-            Ax = np.zeros((6, nx))
-            Ax[:, :nv] = J6
-            task(Ax, -g.kp_foot * err - g.kd(g.kp_foot) * vf - drift, g.w_foot)
-            Jw = pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
-            R = data.oMf[f].rotation
-            for c in cs:
-                Jc[k] = Jw[:3] - pin.skew(R @ c) @ Jw[3:]
-                k += 1
-        A = np.zeros((3, nx))
-        A[:, :nv] = Jcom
-        task(A, self.com_acceleration(com, vcom, com_ref) - com_drift, g.w_com)
-        # the pelvis: base angular acceleration (local axes) toward pelvis_ref (rotation matrix)
-        A = np.zeros((3, nx))
-        A[:, 3:6] = np.eye(3)
-        R = pin.Quaternion(q[3:7]).toRotationMatrix()  # xyzw
-        err = pin.log3(R.T @ pelvis_ref)
-        task(A, g.kp_pelvis * err - g.kd(g.kp_pelvis) * v[3:6], g.w_pelvis)
-        qu, qdu, qddu = upper_ref
-        A = np.zeros((len(self.upper_v), nx))
-        A[np.arange(len(self.upper_v)), self.upper_v] = 1.0
-        kp = g.kp_upper
-        qv = q[7:]  # every joint after the free flyer is one-dof: idx_q = idx_v + 1
-        task(A, qddu + kp * (qu - qv[self.upper_v - 6]) + g.kd(kp) * (qdu - v[self.upper_v]), g.w_upper)
-        A = np.zeros((len(self.legs_v), nx))
-        A[np.arange(len(self.legs_v)), self.legs_v] = 1.0
-        kp = g.kp_legs
-        task(A, kp * (legs_ref - qv[self.legs_v - 6]) - g.kd(kp) * v[self.legs_v], g.w_legs)
-        A_all, b_all, w_all = np.vstack(rows_A), np.concatenate(rows_b), np.concatenate(weights)
-        H = A_all.T @ (w_all[:, None] * A_all)
-        f = -A_all.T @ (w_all * b_all)
-        H[np.arange(nv), np.arange(nv)] += g.w_accel
-        H[np.arange(nv, nx), np.arange(nv, nx)] += g.w_force
+        self._feet(feet_ref)
+        self.bd[-6:-3] = self.com_acceleration(com, vcom, com_ref) - data.acom[0]
+        self.bd[-3:] = -self.g.kd_angmom * L - L_drift
+        self._selection_targets(q, v, pelvis_ref, upper_ref, legs_ref)
+        D, wd = self.D, self.wd
+        Haa = self.H[nb:, nb:]
+        np.matmul(D.T, wd[:, None] * D, out=Haa)
+        Haa.flat[:: nv + 1] += self.diag_w
+        self.f[nb:] = -(D.T @ (wd * self.bd)) - self.diag_w * self.target
         # generalised force of the corner forces: G [nv, K E] = sum_k J_k^T e_e
-        G = np.einsum("kid,ei->dke", Jc, self.edges).reshape(nv, -1) * self.force_unit
-        dyn = np.hstack([M, -G])  # M a - G w = tau_full - h
-        lo = np.r_[np.zeros(self.K * len(self.edges)), -h[:6], -self.effort - h[6:]]
-        hi = np.r_[np.full(self.K * len(self.edges), np.inf), -h[:6], self.effort - h[6:]]
-        sense = np.zeros(len(lo), dtype=np.int32)
-        nb = self.K * len(self.edges)
-        sense[nb : nb + 6] = 5  # equalities
-        p = self.order  # the edge weights first: DAQP reads the first bounds as simple bounds
+        G = np.matmul(self.edges, self.Jc).reshape(nb, nv).T
+        self.dyn[:, :nb] = -self.force_unit * G
+        self.dyn[:, nb:] = M
+        self.lo[nb : nb + 6] = self.hi[nb : nb + 6] = -h[:6]
+        self.lo[nb + 6 :] = -self.effort - h[6:]
+        self.hi[nb + 6 :] = self.effort - h[6:]
         t0 = time.perf_counter()
-        xp, _, flag, _ = daqp.solve(H[np.ix_(p, p)], f[p], dyn[:, p], hi, lo, sense)
+        x, _, flag, _ = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.sense)
         solve_s = time.perf_counter() - t0
         if flag < 1:
             self.last_flag = flag
             return Solution(False, np.zeros(nv - 6), np.zeros((self.K, 3)), solve_s, False, False)
-        x = np.empty(nx)
-        x[p] = xp
-        tau = dyn[6:] @ x + h[6:]
-        forces = x[nv:].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
-        return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[:nv])
+        tau = self.dyn[6:] @ x + h[6:]
+        forces = x[:nb].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
+        return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[nb:].copy())
+
+    def _feet(self, feet_ref: list[pin.SE3]) -> None:
+        """Each foot's task rows (6-D, PD toward its reference, local axes) and its corners' Jacobians."""
+        model, data, g = self.model, self.data, self.g
+        k = 0
+        for i, (f, cs, ref) in enumerate(zip(self.feet, self.corners, feet_ref, strict=True)):
+            rows = slice(6 * i, 6 * i + 6)
+            self.D[rows] = pin.getFrameJacobian(model, data, f, pin.LOCAL)
+            drift = pin.getFrameAcceleration(model, data, f, pin.LOCAL).vector
+            vf = pin.getFrameVelocity(model, data, f, pin.LOCAL).vector
+            err = pin.log6(ref.actInv(data.oMf[f])).vector
+            self.bd[rows] = -g.kp_foot * err - g.kd(g.kp_foot) * vf - drift
+            Jw = pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
+            r = cs @ data.oMf[f].rotation.T  # [C, 3] the corners from the frame, world axes
+            # a corner's velocity v + w x r: J_corner = J_lin - [r]x J_ang ([r]x = LEVI_CIVITA . r)
+            skew = np.einsum("ijk,cj->cik", LEVI_CIVITA, r)
+            self.Jc[k : k + len(cs)] = Jw[:3] - skew @ Jw[3:]
+            k += len(cs)
+
+    def _selection_targets(self, q, v, pelvis_ref, upper_ref, legs_ref) -> None:
+        """The accelerations the pelvis (base angular), upper-body and leg tasks ask for (PD)."""
+        g, t = self.g, self.target
+        R = pin.Quaternion(q[3:7]).toRotationMatrix()  # xyzw
+        t[3:6] = g.kp_pelvis * pin.log3(R.T @ pelvis_ref) - g.kd(g.kp_pelvis) * v[3:6]
+        qu, qdu, qddu = upper_ref
+        qv = q[7:]  # every joint after the free flyer is one-dof: idx_q = idx_v + 1
+        up, kp = self.upper_v, g.kp_upper
+        t[up] = qddu + kp * (qu - qv[up - 6]) + g.kd(kp) * (qdu - v[up])
+        legs, kp = self.legs_v, g.kp_legs
+        t[legs] = kp * (legs_ref - qv[legs - 6]) - g.kd(kp) * v[legs]
 
     def com_acceleration(self, c: np.ndarray, cd: np.ndarray, ref: tuple) -> np.ndarray:
         """The centre of mass's acceleration [3] to ask for: PD toward the reference, with the
@@ -188,22 +209,18 @@ class TaskSpaceId:
         kp = g.kp_com
         out = cdd_ref + kp * (c_ref - c) + g.kd(kp) * (cd_ref - cd)
         if self.support is not None:
-            omega2 = GRAVITY_MS2 / max(c[2], 0.1)
+            omega2 = self.gravity / max(c[2], 0.1)
             p = c[:2] - out[:2] / omega2
             out[:2] = omega2 * (c[:2] - (self.support.clamp(p + offset) - offset))
         return out
 
     def _active(self, tau: np.ndarray, forces: np.ndarray) -> tuple[bool, bool]:
         at_limit = np.abs(tau) >= 0.999 * self.effort
-        self.at_limit_count = getattr(self, "at_limit_count", np.zeros(len(tau))) + at_limit
         torque = bool(np.any(at_limit))
         loaded = forces[:, 2] > 0.05 * self.force_unit  # a corner carrying 5 % of its even share
         tangential = np.abs(forces[:, 0]) + np.abs(forces[:, 1])
         friction = bool(np.any(tangential[loaded] >= 0.99 * self.mu_diamond * forces[loaded, 2]))
         return torque, friction
-
-
-GRAVITY_MS2 = 9.81
 
 
 class Polygon:
@@ -228,5 +245,14 @@ class Polygon:
         return self.centre + max(0.0, t) * ray
 
 
+LEVI_CIVITA = np.zeros((3, 3, 3))
+LEVI_CIVITA[0, 1, 2] = LEVI_CIVITA[1, 2, 0] = LEVI_CIVITA[2, 0, 1] = 1.0
+LEVI_CIVITA[0, 2, 1] = LEVI_CIVITA[2, 1, 0] = LEVI_CIVITA[1, 0, 2] = -1.0
+
+
+def model_mass(model: pin.Model) -> float:
+    return float(pin.computeTotalMass(model))
+
+
 def model_weight(model: pin.Model) -> float:
-    return float(pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear))
+    return model_mass(model) * float(np.linalg.norm(model.gravity.linear))
