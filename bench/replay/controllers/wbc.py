@@ -113,6 +113,11 @@ class WbcPolicy:
         self.tau = np.zeros(len(names))
         self.accel = np.zeros(len(names))
         self.ctrl = np.zeros(m.nu)
+        # the actuators set at every step, and the joints they read (upper body, then legs)
+        both = np.r_[self.tracked, self.held]
+        self.pos_acts, self.vel_acts = np.r_[rm.act_pos, rm.held_pos], np.r_[rm.act_vel, rm.held_vel]
+        self.pos_qadr, self.vel_dadr, self.both = self.mj_qadr[both], self.mj_dadr[both], both
+        self.accel_dt = np.zeros(len(both))  # the QP's acceleration x dt, in that order
         self.solve_s: list[float] = []
         self.failures = self.torque_active = self.friction_active = 0
 
@@ -134,16 +139,15 @@ class WbcPolicy:
     def __call__(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         if k % self.period_steps == 0:
             self._solve(k, qpos, qvel)
-        rm, u = self.rm, self.ctrl
+        u = self.ctrl
         # position actuators at the measured position (no force); velocity actuators at the
         # velocity the QP's acceleration reaches by the next step: MuJoCo integrates their
         # damping implicitly (an added inertia kv dt, 100x a G1 wrist's), which then adds nothing
         # when the joint accelerates as planned and holds it to that acceleration between solves
-        jq, jv = qpos[self.mj_qadr], qvel[self.mj_dadr] + self.accel * self.tl.dt
-        u[rm.act_pos], u[rm.held_pos] = jq[self.tracked], jq[self.held]
-        u[rm.act_vel], u[rm.held_vel] = jv[self.tracked], jv[self.held]
+        u[self.pos_acts] = qpos[self.pos_qadr]
+        u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
         if self.cfg.upper_pd:
-            u[rm.act_pos], u[rm.act_vel] = self.tl.q[k], self.tl.qd[k]
+            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k], self.tl.qd[k]
         return u.copy()
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -163,6 +167,7 @@ class WbcPolicy:
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]
+            self.accel_dt = self.accel[self.both] * self.tl.dt
             self.torque_active += sol.torque_bound_active
             self.friction_active += sol.friction_bound_active
         else:

@@ -39,7 +39,11 @@ class Gains:
     w_accel: float = 1e-6  # regularisation of every acceleration
     w_angmom: float = 0.0  # the centroidal angular momentum (per unit mass) damped toward zero
     kd_angmom: float = 10.0
-    kp_foot: float = 400.0
+    kp_foot: float = 400.0  # on the sole's height, roll and pitch: flat on the floor
+    # on its slide (x, y, yaw, local axes): a foot that slipped is not pushed back (that asks the
+    # floor for the tangential force that made it slip; MuJoCo's friction creeps under it), it is
+    # held still where it is and the centre-of-mass reference moves with the feet (follow_feet)
+    kp_foot_slide: float = 0.0
     kp_com: float = 60.0
     kp_pelvis: float = 200.0
     # 0: the QP asks the upper body for the plan's acceleration and the joints' own PD actuators
@@ -118,6 +122,9 @@ class TaskSpaceId:
         self.Jc = np.empty((self.K, 3, nv))  # corner Jacobians, world axes
         self.target = np.zeros(nv)  # the selection tasks' acceleration targets
         self.il = np.tril_indices(nv, -1)
+        s, kp = g.kp_foot_slide, g.kp_foot
+        self.kp_foot = np.array([s, s, kp, kp, kp, s])
+        self.follow_feet = True  # the centre-of-mass reference moves with the feet's mean slide
 
     def solve(
         self,
@@ -143,7 +150,11 @@ class TaskSpaceId:
         L = data.hg.angular / self.mass
         pin.centerOfMass(model, data, q, v, np.zeros(nv))  # the drifts J'v (data.a with a = 0)
         pin.updateFramePlacements(model, data)
-        self._feet(feet_ref)
+        slide = self._feet(feet_ref)
+        if self.follow_feet:
+            c_ref = com_ref[0].copy()
+            c_ref[:2] += slide
+            com_ref = (c_ref, *com_ref[1:])
         self.bd[-6:-3] = self.com_acceleration(com, vcom, com_ref) - data.acom[0]
         self.bd[-3:] = -self.g.kd_angmom * L - L_drift
         self._selection_targets(q, v, pelvis_ref, upper_ref, legs_ref)
@@ -169,23 +180,27 @@ class TaskSpaceId:
         forces = x[:nb].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
         return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[nb:].copy())
 
-    def _feet(self, feet_ref: list[pin.SE3]) -> None:
-        """Each foot's task rows (6-D, PD toward its reference, local axes) and its corners' Jacobians."""
+    def _feet(self, feet_ref: list[pin.SE3]) -> np.ndarray:
+        """Each foot's task rows (6-D, PD toward its reference, local axes) and its corners'
+        Jacobians; returns the feet's mean horizontal slide from their references [2]."""
         model, data, g = self.model, self.data, self.g
         k = 0
+        slide = np.zeros(2)
         for i, (f, cs, ref) in enumerate(zip(self.feet, self.corners, feet_ref, strict=True)):
             rows = slice(6 * i, 6 * i + 6)
             self.D[rows] = pin.getFrameJacobian(model, data, f, pin.LOCAL)
             drift = pin.getFrameAcceleration(model, data, f, pin.LOCAL).vector
             vf = pin.getFrameVelocity(model, data, f, pin.LOCAL).vector
             err = pin.log6(ref.actInv(data.oMf[f])).vector
-            self.bd[rows] = -g.kp_foot * err - g.kd(g.kp_foot) * vf - drift
+            self.bd[rows] = -self.kp_foot * err - g.kd(g.kp_foot) * vf - drift
+            slide += (data.oMf[f].translation[:2] - ref.translation[:2]) / len(self.feet)
             Jw = pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
             r = cs @ data.oMf[f].rotation.T  # [C, 3] the corners from the frame, world axes
             # a corner's velocity v + w x r: J_corner = J_lin - [r]x J_ang ([r]x = LEVI_CIVITA . r)
             skew = np.einsum("ijk,cj->cik", LEVI_CIVITA, r)
             self.Jc[k : k + len(cs)] = Jw[:3] - skew @ Jw[3:]
             k += len(cs)
+        return slide
 
     def _selection_targets(self, q, v, pelvis_ref, upper_ref, legs_ref) -> None:
         """The accelerations the pelvis (base angular), upper-body and leg tasks ask for (PD)."""
