@@ -151,3 +151,90 @@ def test_controller_names_and_the_balance_alias():
         resolve_controller("nope", None, True)
     with pytest.raises(BadInput, match="contradicts"):
         resolve_controller("wbc", "cart-table", True)
+
+
+def _policy(name: str) -> tuple[WbcPolicy, object, np.ndarray]:
+    from bench.plancheck import torques
+    from bench.replay import timeline
+
+    robot = load_robot(name)
+    rm = replay_model(robot)
+    tl = timeline(robot, rm.layout.tracked_joints, still(robot, 0.2), rm.dt, 0.0, 0.0, 0.0, 0.5, 0.0)
+    setup = ControlSetup(robot, rm, tl, torques(robot.upper_model, tl.q, tl.qd, tl.qdd), np.arange(0, tl.steps, 10))
+    pol = WbcPolicy(setup, WbcConfig())
+    q, _ = pol.state(np.asarray(robot.mj.standing_qpos, float), np.zeros(rm.model.nv))
+    return pol, tl, q
+
+
+def test_corner_jacobians_match_finite_differences():
+    """The QP's sole-corner Jacobians (one product per foot) against finite differences of the
+    corners' world positions, at a perturbed posture."""
+    pol, tl, q0 = _policy("g1")
+    model, data, qp = pol.model, pol.qp.data, pol.qp
+    q = pin.integrate(model, q0, 0.05 * np.random.default_rng(3).standard_normal(model.nv))
+    pin.framesForwardKinematics(model, data, q)
+    feet = [pin.SE3(data.oMf[f]) for f in qp.feet]
+    com = tuple(c[0] for c in pol.com_ref)
+    assert qp.solve(q, np.zeros(model.nv), feet, com, pol.pelvis_ref, (tl.q[0], tl.qd[0], tl.qdd[0]), pol.legs_ref).ok
+
+    def corners(qq: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, qq)
+        return np.concatenate(
+            [c @ data.oMf[f].rotation.T + data.oMf[f].translation for f, c in zip(qp.feet, qp.corners, strict=True)]
+        )
+
+    eps = 1e-6
+    fd = np.stack(
+        [
+            (corners(pin.integrate(model, q, eps * e)) - corners(pin.integrate(model, q, -eps * e))) / (2 * eps)
+            for e in np.eye(model.nv)
+        ],
+        axis=-1,
+    )  # [K, 3, nv]
+    np.testing.assert_allclose(qp.Jc, fd, atol=1e-6)
+
+
+def test_warm_started_solves_equal_cold_ones():
+    """DAQP started from the previous solve's active set gives the cold solver's solution."""
+    import daqp
+
+    pol, tl, q0 = _policy("talos")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q0)
+    feet = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    rng = np.random.default_rng(5)
+    q = pin.integrate(model, q0, 0.02 * rng.standard_normal(model.nv))
+    v = 0.2 * rng.standard_normal(model.nv)
+    com = tuple(c[0] for c in pol.com_ref)
+    upper = (tl.q[0], tl.qd[0], tl.qdd[0])
+    warm_started = 0
+    for _ in range(8):
+        v = v + 0.02 * rng.standard_normal(model.nv)
+        warm_started += int(np.any(qp.warm != qp.sense))
+        sol = qp.solve(q, v, feet, com, pol.pelvis_ref, upper, pol.legs_ref)
+        cold, _, flag, _ = daqp.solve(qp.H, qp.f, qp.dyn, qp.hi, qp.lo, qp.sense.copy())
+        assert sol.ok and flag >= 1
+        np.testing.assert_allclose(sol.a, cold[qp.nb :], atol=1e-8)
+    assert warm_started >= 7  # every solve after the first started from an active set
+
+
+def test_slipped_feet_are_not_pulled_back_and_the_com_reference_follows_them():
+    """Both feet 3 cm from where they stood (they slid): the QP's solution is the one with the
+    feet where they stood (no tangential force asked to pull them back, the centre-of-mass
+    reference moved with them); the sole's tilt is still corrected."""
+    pol, tl, q = _policy("g1")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q)
+    here = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    slid = [pin.SE3(f.rotation, f.translation - np.array([0.03, -0.01, 0.0])) for f in here]
+    com = tuple(c[0] for c in pol.com_ref)
+    com_slid = (com[0] - np.array([0.03, -0.01, 0.0]), *com[1:])
+    args = (pol.pelvis_ref, (tl.q[0], tl.qd[0], tl.qdd[0]), pol.legs_ref)
+    v = np.zeros(model.nv)
+    a = qp.solve(q, v, here, com, *args)
+    b = qp.solve(q, v, slid, com_slid, *args)
+    np.testing.assert_allclose(b.a, a.a, atol=1e-7)
+    np.testing.assert_allclose(b.tau, a.tau, atol=1e-6)
+    tilted = [pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.05, 0.0) @ f.rotation, f.translation) for f in here]
+    c = qp.solve(q, v, tilted, com, *args)
+    assert np.abs(c.a - a.a).max() > 0.1  # a tilt is corrected

@@ -115,6 +115,7 @@ class TaskSpaceId:
         self.hi = np.r_[np.full(nb, np.inf), np.zeros(nv)]
         self.sense = np.zeros(nb + nv, dtype=np.int32)
         self.sense[nb : nb + 6] = 5  # equalities
+        self.warm = self.sense.copy()
         n_dense = 6 * len(foot_frames) + 6
         self.D = np.zeros((n_dense, nv))  # the dense task rows: feet, centre of mass, angular momentum
         self.bd = np.zeros(n_dense)
@@ -171,14 +172,30 @@ class TaskSpaceId:
         self.lo[nb + 6 :] = -self.effort - h[6:]
         self.hi[nb + 6 :] = self.effort - h[6:]
         t0 = time.perf_counter()
-        x, _, flag, _ = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.sense)
+        # warm start: the previous solve's active set
+        x, _, flag, info = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.warm)
+        if flag < 1:  # a stale active set DAQP could not repair: once more from cold
+            self.warm[:] = self.sense
+            x, _, flag, info = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.warm)
         solve_s = time.perf_counter() - t0
+        self._keep_active_set(info["lam"] if flag >= 1 else None)
         if flag < 1:
             self.last_flag = flag
             return Solution(False, np.zeros(nv - 6), np.zeros((self.K, 3)), solve_s, False, False)
         tau = self.dyn[6:] @ x + h[6:]
         forces = x[:nb].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
         return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[nb:].copy())
+
+    def _keep_active_set(self, lam: np.ndarray | None) -> None:
+        """The next solve's starting active set: the constraints whose multiplier is non-zero
+        (DAQP's sense flags: 1 active at the upper bound, 3 at the lower; equalities stay 5)."""
+        w = self.warm
+        w[:] = self.sense
+        if lam is None:
+            return
+        free = self.sense != 5
+        w[free & (lam > 0)] = 1
+        w[free & (lam < 0)] = 3
 
     def _feet(self, feet_ref: list[pin.SE3]) -> np.ndarray:
         """Each foot's task rows (6-D, PD toward its reference, local axes) and its corners'
