@@ -9,7 +9,10 @@ settling and before the 1 s hold. Reported per robot and control rate: the whole
 process; steadier on a loaded machine), the QP's own solve time (DAQP, median and 95th percentile
 per control step) and the whole control step (state conversion, pinocchio terms, QP build and
 solve: the policy's time per call that solves). BLAS is held to one thread. The best of
-`--repeats` runs is kept.
+`--repeats` runs (least CPU time) is kept. `--breakdown` adds the CPU time per simulated millisecond split into
+the QP solve (DAQP), the rest of the control step (pinocchio, task assembly), the policy's
+per-step actuator update, MuJoCo's own step (a bare `mj_step` of the same model) and the rest
+(the Python stepping loop, recording, scoring, the replay's set-up).
 
 Why 250 Hz is the default control rate: the fastest loops the QP closes are the feet's (kp 400
 s^-2, 3.2 Hz) and the pelvis's (kp 200 s^-2, 2.3 Hz), the centre of mass's is 1.2 Hz (kp 60 s^-2);
@@ -43,23 +46,59 @@ def swing(robot, seconds: float):
     return swing_motion(robot, seconds)
 
 
-def timed(robot, motion, controller) -> tuple[dict, float, float, list[float]]:
-    """(metrics, wall s, cpu s, per-call times of the solving policy calls in s)."""
+def timed(robot, motion, controller) -> tuple[dict, float, float, list[float], float]:
+    """(metrics, wall s, cpu s, per-call CPU times of the solving policy calls in s, CPU s of
+    every policy call together)."""
     calls: list[float] = []
-    solve = wbc_module.WbcPolicy._solve
+    total = [0.0]
+    solve, call = wbc_module.WbcPolicy._solve, wbc_module.WbcPolicy.__call__
 
     def timed_solve(self, k, qpos, qvel):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         solve(self, k, qpos, qvel)
-        calls.append(time.perf_counter() - t0)
+        calls.append(time.process_time() - t0)
 
-    wbc_module.WbcPolicy._solve = timed_solve
+    def timed_call(self, k, qpos, qvel):
+        t0 = time.process_time()
+        out = call(self, k, qpos, qvel)
+        total[0] += time.process_time() - t0
+        return out
+
+    wbc_module.WbcPolicy._solve, wbc_module.WbcPolicy.__call__ = timed_solve, timed_call
     try:
         c0, w0 = time.process_time(), time.perf_counter()
         m = replay(robot, motion, controller=controller).metrics
-        return m, time.perf_counter() - w0, time.process_time() - c0, calls
+        return m, time.perf_counter() - w0, time.process_time() - c0, calls, total[0]
     finally:
-        wbc_module.WbcPolicy._solve = solve
+        wbc_module.WbcPolicy._solve, wbc_module.WbcPolicy.__call__ = solve, call
+
+
+def bare_step_cpu_us(robot, steps: int = 2000) -> float:
+    """CPU us of one mj_step of the replay model, standing (the physics alone)."""
+    import mujoco
+
+    from bench.replay import replay_model
+
+    rm = replay_model(robot)
+    m, d = rm.model, mujoco.MjData(rm.model)
+    d.qpos[:] = robot.mj.standing_qpos
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    t = time.process_time()
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    return (time.process_time() - t) / steps * 1e6
+
+
+def breakdown(m: dict, cpu: float, calls: list[float], policy_s: float, step_us: float) -> str:
+    """CPU us per simulated millisecond (one 1 kHz step): QP, rest of the control step,
+    per-step actuator update, MuJoCo, rest."""
+    n = m["sim_time_s"] * 1e3
+    qp = m["wbc_qp_solve_us_median"] * m["wbc_qp_solves"] / n  # median x count: DAQP
+    control = sum(calls) * 1e6 / n - qp
+    update = (policy_s - sum(calls)) * 1e6 / n
+    rest = cpu * 1e6 / n - qp - control - update - step_us
+    return f"{cpu * 1e6 / n:.0f} = QP {qp:.0f} + control {control:.0f} + update {update:.0f} + MuJoCo {step_us:.0f} + rest {rest:.0f}"
 
 
 def main() -> None:
@@ -68,31 +107,35 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--rates", default="250,500,1000")
     ap.add_argument("--robots", default=",".join(robot_names()))
+    ap.add_argument("--breakdown", action="store_true")
     a = ap.parse_args()
-    print("| robot | controller | control Hz | fell | RTF wall | RTF cpu | QP solve us (med / p95) | step us (med) |")
-    print("|---|---|---:|---|---:|---:|---:|---:|")
+    head = "| robot | controller | control Hz | fell | RTF wall | RTF cpu | QP solve us (med / p95) | control step us (med) |"
+    print(head + (" CPU us per 1 kHz step |" if a.breakdown else ""))
+    print("|---|---|---:|---|---:|---:|---:|---:|" + ("---|" if a.breakdown else ""))
     with threadpool_limits(1):
         for name in a.robots.split(","):
             robot = load_robot(name)
             motion = swing(robot, a.seconds)
             replay(robot, motion)  # warm-up: models and caches
+            step_us = bare_step_cpu_us(robot) if a.breakdown else 0.0
             cases = [("held", "held", None)]
             cases += [("wbc", Wbc(WbcConfig(control_hz=float(r))), float(r)) for r in a.rates.split(",")]
             for label, ctl, rate in cases:
                 best = None
                 for _ in range(a.repeats):
                     run = timed(robot, motion, ctl)
-                    if best is None or run[1] < best[1]:
+                    if best is None or run[2] < best[2]:  # the least CPU time
                         best = run
-                m, wall, cpu, calls = best
+                m, wall, cpu, calls, policy_s = best
                 sim = m["sim_time_s"]
-                qp = ""
-                step = ""
+                qp = step = split = ""
                 if label == "wbc":
                     qp = f"{m['wbc_qp_solve_us_median']:.0f} / {m['wbc_qp_solve_us_p95']:.0f}"
                     step = f"{np.median(calls) * 1e6:.0f}"
+                    split = breakdown(m, cpu, calls, policy_s, step_us)
                 hz = f"{rate:g}" if rate else "-"
-                print(f"| {name} | {label} | {hz} | {m['fell']} | {sim / wall:.2f} | {sim / cpu:.2f} | {qp} | {step} |")
+                row = f"| {name} | {label} | {hz} | {m['fell']} | {sim / wall:.2f} | {sim / cpu:.2f} | {qp} | {step} |"
+                print(row + (f" {split} |" if a.breakdown else ""))
 
 
 if __name__ == "__main__":
