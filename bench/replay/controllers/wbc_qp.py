@@ -30,8 +30,9 @@ import pinocchio as pin
 class Gains:
     """Task weights (dimensionless, on accelerations in m/s^2 or rad/s^2) and PD gains (1/s^2, 1/s)."""
 
-    w_foot: float = 1e6  # far above the rest: the QP gives up tracking before it tips a sole (1e3 let a
-    # foot roll onto its edge to follow the upper body: G1 arabesque and walk clips fell)
+    # far above the rest: the QP gives up the centre of mass and the posture before it tips a sole
+    # (1e3 let a foot roll onto its edge: G1 arabesque and walk clips fell)
+    w_foot: float = 1e6
     w_com: float = 10.0
     w_pelvis: float = 10.0
     w_upper: float = 100.0
