@@ -1,18 +1,21 @@
 """One whole-body inverse-dynamics QP (TSID-style) on the Pinocchio free-flyer model.
 
-Decision variables x = [a (nv), w (K E)]: the generalised acceleration and, for every sole corner
-k, the weights w_ke >= 0 of the E edges of a friction pyramid (bench.footforce.pyramid_edges), so
-that the corner force f_k = sum_e w_ke e_e is unilateral and inside the friction cone by
-construction (simple bounds, cheap for an active-set solver). Constraints:
+Decision variables x = [w (K E), a (nv)]: for every sole corner k, the weights w_ke >= 0 of the
+E edges of a friction pyramid (bench.footforce.pyramid_edges), so that the corner force
+f_k = sum_e w_ke e_e is unilateral and inside the friction cone by construction (simple bounds,
+cheap for an active-set solver), and the generalised acceleration. Constraints:
   - the floating base's dynamics: M_b a + h_b = sum_k J_k,b^T f_k (6 equalities);
   - the joint torques tau = M_j a + h_j - sum_k J_k,j^T f_k within the effort limits.
 Cost: weighted least squares of task accelerations (each `A x = b` with PD feedback in b):
-both feet still (6-D, high weight), centre-of-mass tracking, pelvis orientation, upper-body joints
-tracking the plan, leg posture, and a small regularisation of the corner forces. The feet are a
-cost, not an equality, so the QP is always feasible (the torque rows with a free acceleration
-have a solution): when the plan asks the floor for more than the soles can give, the feet give
-way in the solution as they would on the robot.
-Solver: DAQP (dual active set; ~0.1 ms for this size).
+both feet flat (height, roll, pitch: PD) and still (x, y, yaw: damping only, a foot that slipped
+is not pulled back; the centre-of-mass reference moves with the feet), centre-of-mass tracking,
+pelvis orientation, upper-body joints tracking the plan, leg posture, optionally the centroidal
+angular momentum damped, and a small regularisation of the corner forces. The feet are a cost
+(weight 1e6, far above the rest), not an equality, so the QP is always feasible (the torque rows
+with a free acceleration have a solution): when the plan asks the floor for more than the soles
+can give, the feet give way in the solution as they would on the robot.
+Solver: DAQP (dual active set), warm-started from the previous solve's active set. Every matrix
+is allocated once and filled in place; the selection tasks only add to H's diagonal.
 """
 
 from __future__ import annotations
