@@ -3,10 +3,11 @@
 
 Each control step (every `period_steps` 1 kHz simulation steps, the torque held in between) reads
 the simulated state (perfect state estimation: the MuJoCo qpos, qvel converted to Pinocchio's
-conventions) and solves for the joint torques that keep both feet where they stood when the
-controller started, track the centre-of-mass reference (bench.replay.controllers.wbc_reference:
-the plan's centre of mass moved so that its ZMP stays inside the soles, with PD feedback on the
-measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
+conventions) and solves for the joint torques that keep both feet flat and still (where they
+stood when the controller started; a foot that slipped is held where it is, not pulled back),
+track the centre-of-mass reference (bench.replay.controllers.wbc_reference: the plan's centre of
+mass moved so that its ZMP stays inside the soles, carried along by the feet's slide, with PD
+feedback on the measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
 qdd with PD) and regularise the legs toward standing, within the effort limits and with
 unilateral contact forces inside the friction pyramids at the sole corners. The torque goes to the
 `<joint>_ff` motors; at every 1 kHz step the position actuators are given the measured position
