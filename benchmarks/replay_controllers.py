@@ -85,6 +85,18 @@ def summary(path: str) -> None:
         held = {r["motion"]: r for r in by["held"]}
         worse = [r["motion"] for r in by["wbc"] if r["fell"] and r["motion"] in held and not held[r["motion"]]["fell"]]
         print("stand under held, fall under wbc:", worse or "none")
+        better = [r["motion"] for r in by["wbc"] if not r["fell"] and r["motion"] in held and held[r["motion"]]["fell"]]
+        print("fall under held, stand under wbc:", better or "none")
+        # tracking over the time held stayed up (the row's joint_rmse_while_first_up_rad)
+        pairs = [(held[r["motion"]], r) for r in by["wbc"] if r["motion"] in held]
+        ratio = [
+            w["joint_rmse_while_first_up_rad"] / h["joint_rmse_while_first_up_rad"]
+            for h, w in pairs
+            if h["joint_rmse_while_first_up_rad"]
+            and w["joint_rmse_while_first_up_rad"] == w["joint_rmse_while_first_up_rad"]
+        ]
+        if ratio:
+            print(f"upper-body RMSE wbc / held while held stands: median {np.median(ratio):.2f}, max {max(ratio):.2f}")
 
 
 def main() -> None:
