@@ -43,6 +43,12 @@ class WbcConfig:
     zmp_clamp: bool = False  # limit the centre of mass's acceleration to a ZMP inside the soles (off: it tipped
     # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
+    # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
+    # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
+    # centre of mass (kp_upper_balance, w_upper_balance); None: never
+    balance_first_tilt_rad: float | None = 0.05
+    kp_upper_balance: float = 400.0
+    w_upper_balance: float = 10.0
     gains: Gains = field(default_factory=Gains)
 
 
@@ -121,6 +127,8 @@ class WbcPolicy:
         self.accel_dt = np.zeros(len(both))  # the QP's acceleration x dt, in that order
         self.solve_s: list[float] = []
         self.failures = self.torque_active = self.friction_active = 0
+        self.upper_pd = config.upper_pd
+        self.balance_first_s: float | None = None
 
     def state(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio q (xyzw quaternion), v (base velocity in the base frame) of a MuJoCo state."""
@@ -147,7 +155,7 @@ class WbcPolicy:
         # when the joint accelerates as planned and holds it to that acceleration between solves
         u[self.pos_acts] = qpos[self.pos_qadr]
         u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
-        if self.cfg.upper_pd:
+        if self.upper_pd:
             u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k], self.tl.qd[k]
         return u.copy()
 
@@ -165,6 +173,8 @@ class WbcPolicy:
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
         sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, self.legs_ref)
+        if self.upper_pd and self.cfg.balance_first_tilt_rad is not None:
+            self._balance_first(k)
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]
@@ -175,6 +185,18 @@ class WbcPolicy:
             self.failures += 1
         rm, u = self.rm, self.ctrl
         u[rm.act_ff], u[rm.held_ff] = self.tau[self.tracked], self.tau[self.held]
+
+    def _balance_first(self, k: int) -> None:
+        """Switch to balance first (for the rest of the replay) once a sole tilts past the threshold."""
+        data = self.qp.data
+        tilt = max(
+            float(np.arccos(np.clip(data.oMf[f].rotation[:, 2] @ ref.rotation[:, 2], -1.0, 1.0)))
+            for f, ref in zip(self.qp.feet, self.feet_ref, strict=True)
+        )
+        if tilt > self.cfg.balance_first_tilt_rad:
+            self.upper_pd = False
+            self.balance_first_s = k * self.tl.dt
+            self.qp.set_upper_task(self.cfg.kp_upper_balance, self.cfg.w_upper_balance)
 
     def figures(self) -> dict[str, Any]:
         n = max(1, len(self.solve_s))
@@ -188,6 +210,8 @@ class WbcPolicy:
             "wbc_torque_bound_active_fraction": self.torque_active / n,
             "wbc_friction_bound_active_fraction": self.friction_active / n,
             "wbc_com_shift_max_m": float(np.abs(self.com.shift).max()) if len(self.com.shift) else 0.0,
+            # when the controller put balance before upper-body tracking (s from the replay's start; None: never)
+            "wbc_balance_first_s": self.balance_first_s,
         }
 
 

@@ -20,6 +20,7 @@ is allocated once and filled in place; the selection tasks only add to H's diago
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -131,6 +132,11 @@ class TaskSpaceId:
         s, kp = g.kp_foot_slide, g.kp_foot
         self.kp_foot = np.array([s, s, kp, kp, kp, s])
         self.follow_feet = True  # the centre-of-mass reference moves with the feet's mean slide
+
+    def set_upper_task(self, kp: float, w: float) -> None:
+        """Give the upper-body task the PD gain kp and the weight w."""
+        self.diag_w[self.upper_v] += w - self.g.w_upper
+        self.g = dataclasses.replace(self.g, kp_upper=kp, w_upper=w)
 
     def solve(
         self,
