@@ -14,6 +14,7 @@ from bench.replay import controllers, replay, replay_model, resolve_controller
 from bench.replay.controllers import Command, ControlSetup
 from bench.replay.controllers.held import Held
 from bench.replay.controllers.wbc import Wbc, WbcConfig, WbcPolicy
+from bench.replay.controllers.wbc_qp import Gains
 from bench.robots import load_robot
 
 
@@ -238,3 +239,39 @@ def test_slipped_feet_are_not_pulled_back_and_the_com_reference_follows_them():
     tilted = [pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.05, 0.0) @ f.rotation, f.translation) for f in here]
     c = qp.solve(q, v, tilted, com, *args)
     assert np.abs(c.a - a.a).max() > 0.1  # a tilt is corrected
+
+
+def test_balance_first_switch():
+    """A sole tilted past the threshold hands the upper body to the QP (actuators no longer at the
+    plan, the upper-body task's weight and gain the balance-first ones); below it nothing changes."""
+    pol, tl, q = _policy("g1")
+    model, qp = pol.model, pol.qp
+    v = np.zeros(model.nv)
+    pin.framesForwardKinematics(model, qp.data, q)
+    pol.feet_ref = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    w_before = qp.diag_w[qp.upper_v].copy()
+    pol.feet_ref[0] = pin.SE3(
+        pin.rpy.rpyToMatrix(0.0, 0.03, 0.0) @ pol.feet_ref[0].rotation, pol.feet_ref[0].translation
+    )
+    pol._balance_first(10)
+    assert pol.upper_pd and pol.balance_first_s is None
+    pol.feet_ref[0] = pin.SE3(
+        pin.rpy.rpyToMatrix(0.0, 0.06, 0.0) @ pol.feet_ref[0].rotation, pol.feet_ref[0].translation
+    )
+    pol._balance_first(10)
+    assert not pol.upper_pd and pol.balance_first_s == pytest.approx(10 * tl.dt)
+    cfg = pol.cfg
+    np.testing.assert_allclose(qp.diag_w[qp.upper_v], w_before - Gains().w_upper + cfg.w_upper_balance)
+    assert qp.g.kp_upper == cfg.kp_upper_balance
+    qpos = np.asarray(load_robot("g1").mj.standing_qpos, float).copy()
+    qpos[pol.mj_qadr[pol.tracked]] += 0.1  # the arms away from the plan: the actuators follow them
+    u = pol(1, qpos, np.zeros(pol.rm.model.nv))
+    np.testing.assert_allclose(u[pol.rm.act_pos], qpos[pol.mj_qadr[pol.tracked]])
+    assert np.abs(u[pol.rm.act_pos] - tl.q[1]).min() > 0.05
+    assert sol_ok(pol, q, v)
+
+
+def sol_ok(pol, q, v) -> bool:
+    upper = (pol.tl.q[0], pol.tl.qd[0], pol.tl.qdd[0])
+    com = tuple(c[0] for c in pol.com_ref)
+    return pol.qp.solve(q, v, pol.feet_ref, com, pol.pelvis_ref, upper, pol.legs_ref).ok
