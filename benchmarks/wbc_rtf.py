@@ -98,7 +98,8 @@ def breakdown(m: dict, cpu: float, calls: list[float], policy_s: float, step_us:
     control = sum(calls) * 1e6 / n - qp
     update = (policy_s - sum(calls)) * 1e6 / n
     rest = cpu * 1e6 / n - qp - control - update - step_us
-    return f"{cpu * 1e6 / n:.0f} = QP {qp:.0f} + control {control:.0f} + update {update:.0f} + MuJoCo {step_us:.0f} + rest {rest:.0f}"
+    parts = f"QP {qp:.0f} + control {control:.0f} + update {update:.0f} + MuJoCo {step_us:.0f} + rest {rest:.0f}"
+    return f"{cpu * 1e6 / n:.0f} = {parts}"
 
 
 def main() -> None:
@@ -109,7 +110,8 @@ def main() -> None:
     ap.add_argument("--robots", default=",".join(robot_names()))
     ap.add_argument("--breakdown", action="store_true")
     a = ap.parse_args()
-    head = "| robot | controller | control Hz | fell | RTF wall | RTF cpu | QP solve us (med / p95) | control step us (med) |"
+    head = "| robot | controller | control Hz | fell | RTF wall | RTF cpu | QP solve us (med / p95) |"
+    head += " control step us (med) |"
     print(head + (" CPU us per 1 kHz step |" if a.breakdown else ""))
     print("|---|---|---:|---|---:|---:|---:|---:|" + ("---|" if a.breakdown else ""))
     with threadpool_limits(1):

@@ -154,7 +154,7 @@ def test_controller_names_and_the_balance_alias():
         resolve_controller("wbc", "cart-table", True)
 
 
-def _policy(name: str) -> tuple[WbcPolicy, object, np.ndarray]:
+def _policy(name: str, config: WbcConfig | None = None) -> tuple[WbcPolicy, object, np.ndarray]:
     from bench.plancheck import torques
     from bench.replay import timeline
 
@@ -162,7 +162,7 @@ def _policy(name: str) -> tuple[WbcPolicy, object, np.ndarray]:
     rm = replay_model(robot)
     tl = timeline(robot, rm.layout.tracked_joints, still(robot, 0.2), rm.dt, 0.0, 0.0, 0.0, 0.5, 0.0)
     setup = ControlSetup(robot, rm, tl, torques(robot.upper_model, tl.q, tl.qd, tl.qdd), np.arange(0, tl.steps, 10))
-    pol = WbcPolicy(setup, WbcConfig())
+    pol = WbcPolicy(setup, config or WbcConfig())
     q, _ = pol.state(np.asarray(robot.mj.standing_qpos, float), np.zeros(rm.model.nv))
     return pol, tl, q
 
@@ -244,7 +244,7 @@ def test_slipped_feet_are_not_pulled_back_and_the_com_reference_follows_them():
 def test_balance_first_switch():
     """A sole tilted past the threshold hands the upper body to the QP (actuators no longer at the
     plan, the upper-body task's weight and gain the balance-first ones); below it nothing changes."""
-    pol, tl, q = _policy("g1")
+    pol, tl, q = _policy("g1", WbcConfig(balance_first_tilt_rad=0.05))
     model, qp = pol.model, pol.qp
     v = np.zeros(model.nv)
     pin.framesForwardKinematics(model, qp.data, q)

@@ -45,8 +45,10 @@ class WbcConfig:
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
     # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
     # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
-    # centre of mass (kp_upper_balance, w_upper_balance); None: never
-    balance_first_tilt_rad: float | None = 0.05
+    # centre of mass (kp_upper_balance, w_upper_balance); None: never. Off: at 0.05 it rescued
+    # Talos punch and G1 expressive-arms but three walks that stand without it fell (soles tilt
+    # 0.05 rad in normal walking; 12 of the 24 alm plans fell, against 8 without it)
+    balance_first_tilt_rad: float | None = None
     kp_upper_balance: float = 400.0
     w_upper_balance: float = 10.0
     gains: Gains = field(default_factory=Gains)
