@@ -14,6 +14,7 @@ from bench.replay import controllers, replay, replay_model, resolve_controller
 from bench.replay.controllers import Command, ControlSetup
 from bench.replay.controllers.held import Held
 from bench.replay.controllers.wbc import Wbc, WbcConfig, WbcPolicy
+from bench.replay.controllers.wbc_qp import Gains
 from bench.robots import load_robot
 
 
@@ -151,3 +152,126 @@ def test_controller_names_and_the_balance_alias():
         resolve_controller("nope", None, True)
     with pytest.raises(BadInput, match="contradicts"):
         resolve_controller("wbc", "cart-table", True)
+
+
+def _policy(name: str, config: WbcConfig | None = None) -> tuple[WbcPolicy, object, np.ndarray]:
+    from bench.plancheck import torques
+    from bench.replay import timeline
+
+    robot = load_robot(name)
+    rm = replay_model(robot)
+    tl = timeline(robot, rm.layout.tracked_joints, still(robot, 0.2), rm.dt, 0.0, 0.0, 0.0, 0.5, 0.0)
+    setup = ControlSetup(robot, rm, tl, torques(robot.upper_model, tl.q, tl.qd, tl.qdd), np.arange(0, tl.steps, 10))
+    pol = WbcPolicy(setup, config or WbcConfig())
+    q, _ = pol.state(np.asarray(robot.mj.standing_qpos, float), np.zeros(rm.model.nv))
+    return pol, tl, q
+
+
+def test_corner_jacobians_match_finite_differences():
+    """The QP's sole-corner Jacobians (one product per foot) against finite differences of the
+    corners' world positions, at a perturbed posture."""
+    pol, tl, q0 = _policy("g1")
+    model, data, qp = pol.model, pol.qp.data, pol.qp
+    q = pin.integrate(model, q0, 0.05 * np.random.default_rng(3).standard_normal(model.nv))
+    pin.framesForwardKinematics(model, data, q)
+    feet = [pin.SE3(data.oMf[f]) for f in qp.feet]
+    com = tuple(c[0] for c in pol.com_ref)
+    assert qp.solve(q, np.zeros(model.nv), feet, com, pol.pelvis_ref, (tl.q[0], tl.qd[0], tl.qdd[0]), pol.legs_ref).ok
+
+    def corners(qq: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, qq)
+        return np.concatenate(
+            [c @ data.oMf[f].rotation.T + data.oMf[f].translation for f, c in zip(qp.feet, qp.corners, strict=True)]
+        )
+
+    eps = 1e-6
+    fd = np.stack(
+        [
+            (corners(pin.integrate(model, q, eps * e)) - corners(pin.integrate(model, q, -eps * e))) / (2 * eps)
+            for e in np.eye(model.nv)
+        ],
+        axis=-1,
+    )  # [K, 3, nv]
+    np.testing.assert_allclose(qp.Jc, fd, atol=1e-6)
+
+
+def test_warm_started_solves_equal_cold_ones():
+    """DAQP started from the previous solve's active set gives the cold solver's solution."""
+    import daqp
+
+    pol, tl, q0 = _policy("talos")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q0)
+    feet = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    rng = np.random.default_rng(5)
+    q = pin.integrate(model, q0, 0.02 * rng.standard_normal(model.nv))
+    v = 0.2 * rng.standard_normal(model.nv)
+    com = tuple(c[0] for c in pol.com_ref)
+    upper = (tl.q[0], tl.qd[0], tl.qdd[0])
+    warm_started = 0
+    for _ in range(8):
+        v = v + 0.02 * rng.standard_normal(model.nv)
+        warm_started += int(np.any(qp.warm != qp.sense))
+        sol = qp.solve(q, v, feet, com, pol.pelvis_ref, upper, pol.legs_ref)
+        cold, _, flag, _ = daqp.solve(qp.H, qp.f, qp.dyn, qp.hi, qp.lo, qp.sense.copy())
+        assert sol.ok and flag >= 1
+        np.testing.assert_allclose(sol.a, cold[qp.nb :], atol=1e-8)
+    assert warm_started >= 7  # every solve after the first started from an active set
+
+
+def test_slipped_feet_are_not_pulled_back_and_the_com_reference_follows_them():
+    """Both feet 3 cm from where they stood (they slid): the QP's solution is the one with the
+    feet where they stood (no tangential force asked to pull them back, the centre-of-mass
+    reference moved with them); the sole's tilt is still corrected."""
+    pol, tl, q = _policy("g1")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q)
+    here = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    slid = [pin.SE3(f.rotation, f.translation - np.array([0.03, -0.01, 0.0])) for f in here]
+    com = tuple(c[0] for c in pol.com_ref)
+    com_slid = (com[0] - np.array([0.03, -0.01, 0.0]), *com[1:])
+    args = (pol.pelvis_ref, (tl.q[0], tl.qd[0], tl.qdd[0]), pol.legs_ref)
+    v = np.zeros(model.nv)
+    a = qp.solve(q, v, here, com, *args)
+    b = qp.solve(q, v, slid, com_slid, *args)
+    np.testing.assert_allclose(b.a, a.a, atol=1e-7)
+    np.testing.assert_allclose(b.tau, a.tau, atol=1e-6)
+    tilted = [pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.05, 0.0) @ f.rotation, f.translation) for f in here]
+    c = qp.solve(q, v, tilted, com, *args)
+    assert np.abs(c.a - a.a).max() > 0.1  # a tilt is corrected
+
+
+def test_balance_first_switch():
+    """A sole tilted past the threshold hands the upper body to the QP (actuators no longer at the
+    plan, the upper-body task's weight and gain the balance-first ones); below it nothing changes."""
+    pol, tl, q = _policy("g1", WbcConfig(balance_first_tilt_rad=0.05))
+    model, qp = pol.model, pol.qp
+    v = np.zeros(model.nv)
+    pin.framesForwardKinematics(model, qp.data, q)
+    pol.feet_ref = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    w_before = qp.diag_w[qp.upper_v].copy()
+    pol.feet_ref[0] = pin.SE3(
+        pin.rpy.rpyToMatrix(0.0, 0.03, 0.0) @ pol.feet_ref[0].rotation, pol.feet_ref[0].translation
+    )
+    pol._balance_first(10)
+    assert pol.upper_pd and pol.balance_first_s is None
+    pol.feet_ref[0] = pin.SE3(
+        pin.rpy.rpyToMatrix(0.0, 0.06, 0.0) @ pol.feet_ref[0].rotation, pol.feet_ref[0].translation
+    )
+    pol._balance_first(10)
+    assert not pol.upper_pd and pol.balance_first_s == pytest.approx(10 * tl.dt)
+    cfg = pol.cfg
+    np.testing.assert_allclose(qp.diag_w[qp.upper_v], w_before - Gains().w_upper + cfg.w_upper_balance)
+    assert qp.g.kp_upper == cfg.kp_upper_balance
+    qpos = np.asarray(load_robot("g1").mj.standing_qpos, float).copy()
+    qpos[pol.mj_qadr[pol.tracked]] += 0.1  # the arms away from the plan: the actuators follow them
+    u = pol(1, qpos, np.zeros(pol.rm.model.nv))
+    np.testing.assert_allclose(u[pol.rm.act_pos], qpos[pol.mj_qadr[pol.tracked]])
+    assert np.abs(u[pol.rm.act_pos] - tl.q[1]).min() > 0.05
+    assert sol_ok(pol, q, v)
+
+
+def sol_ok(pol, q, v) -> bool:
+    upper = (pol.tl.q[0], pol.tl.qd[0], pol.tl.qdd[0])
+    com = tuple(c[0] for c in pol.com_ref)
+    return pol.qp.solve(q, v, pol.feet_ref, com, pol.pelvis_ref, upper, pol.legs_ref).ok

@@ -3,10 +3,11 @@
 
 Each control step (every `period_steps` 1 kHz simulation steps, the torque held in between) reads
 the simulated state (perfect state estimation: the MuJoCo qpos, qvel converted to Pinocchio's
-conventions) and solves for the joint torques that keep both feet where they stood when the
-controller started, track the centre-of-mass reference (bench.replay.controllers.wbc_reference:
-the plan's centre of mass moved so that its ZMP stays inside the soles, with PD feedback on the
-measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
+conventions) and solves for the joint torques that keep both feet flat and still (where they
+stood when the controller started; a foot that slipped is held where it is, not pulled back),
+track the centre-of-mass reference (bench.replay.controllers.wbc_reference: the plan's centre of
+mass moved so that its ZMP stays inside the soles, carried along by the feet's slide, with PD
+feedback on the measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
 qdd with PD) and regularise the legs toward standing, within the effort limits and with
 unilateral contact forces inside the friction pyramids at the sole corners. The torque goes to the
 `<joint>_ff` motors; at every 1 kHz step the position actuators are given the measured position
@@ -42,6 +43,14 @@ class WbcConfig:
     zmp_clamp: bool = False  # limit the centre of mass's acceleration to a ZMP inside the soles (off: it tipped
     # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
+    # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
+    # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
+    # centre of mass (kp_upper_balance, w_upper_balance); None: never. Off: at 0.05 it rescued
+    # Talos punch and G1 expressive-arms but three walks that stand without it fell (soles tilt
+    # 0.05 rad in normal walking; 12 of the 24 alm plans fell, against 8 without it)
+    balance_first_tilt_rad: float | None = None
+    kp_upper_balance: float = 400.0
+    w_upper_balance: float = 10.0
     gains: Gains = field(default_factory=Gains)
 
 
@@ -113,8 +122,15 @@ class WbcPolicy:
         self.tau = np.zeros(len(names))
         self.accel = np.zeros(len(names))
         self.ctrl = np.zeros(m.nu)
+        # the actuators set at every step, and the joints they read (upper body, then legs)
+        both = np.r_[self.tracked, self.held]
+        self.pos_acts, self.vel_acts = np.r_[rm.act_pos, rm.held_pos], np.r_[rm.act_vel, rm.held_vel]
+        self.pos_qadr, self.vel_dadr, self.both = self.mj_qadr[both], self.mj_dadr[both], both
+        self.accel_dt = np.zeros(len(both))  # the QP's acceleration x dt, in that order
         self.solve_s: list[float] = []
         self.failures = self.torque_active = self.friction_active = 0
+        self.upper_pd = config.upper_pd
+        self.balance_first_s: float | None = None
 
     def state(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio q (xyzw quaternion), v (base velocity in the base frame) of a MuJoCo state."""
@@ -134,16 +150,15 @@ class WbcPolicy:
     def __call__(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         if k % self.period_steps == 0:
             self._solve(k, qpos, qvel)
-        rm, u = self.rm, self.ctrl
+        u = self.ctrl
         # position actuators at the measured position (no force); velocity actuators at the
         # velocity the QP's acceleration reaches by the next step: MuJoCo integrates their
         # damping implicitly (an added inertia kv dt, 100x a G1 wrist's), which then adds nothing
         # when the joint accelerates as planned and holds it to that acceleration between solves
-        jq, jv = qpos[self.mj_qadr], qvel[self.mj_dadr] + self.accel * self.tl.dt
-        u[rm.act_pos], u[rm.held_pos] = jq[self.tracked], jq[self.held]
-        u[rm.act_vel], u[rm.held_vel] = jv[self.tracked], jv[self.held]
-        if self.cfg.upper_pd:
-            u[rm.act_pos], u[rm.act_vel] = self.tl.q[k], self.tl.qd[k]
+        u[self.pos_acts] = qpos[self.pos_qadr]
+        u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
+        if self.upper_pd:
+            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k], self.tl.qd[k]
         return u.copy()
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -160,15 +175,30 @@ class WbcPolicy:
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
         sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, self.legs_ref)
+        if self.upper_pd and self.cfg.balance_first_tilt_rad is not None:
+            self._balance_first(k)
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]
+            self.accel_dt = self.accel[self.both] * self.tl.dt
             self.torque_active += sol.torque_bound_active
             self.friction_active += sol.friction_bound_active
         else:
             self.failures += 1
         rm, u = self.rm, self.ctrl
         u[rm.act_ff], u[rm.held_ff] = self.tau[self.tracked], self.tau[self.held]
+
+    def _balance_first(self, k: int) -> None:
+        """Switch to balance first (for the rest of the replay) once a sole tilts past the threshold."""
+        data = self.qp.data
+        tilt = max(
+            float(np.arccos(np.clip(data.oMf[f].rotation[:, 2] @ ref.rotation[:, 2], -1.0, 1.0)))
+            for f, ref in zip(self.qp.feet, self.feet_ref, strict=True)
+        )
+        if tilt > self.cfg.balance_first_tilt_rad:
+            self.upper_pd = False
+            self.balance_first_s = k * self.tl.dt
+            self.qp.set_upper_task(self.cfg.kp_upper_balance, self.cfg.w_upper_balance)
 
     def figures(self) -> dict[str, Any]:
         n = max(1, len(self.solve_s))
@@ -182,6 +212,8 @@ class WbcPolicy:
             "wbc_torque_bound_active_fraction": self.torque_active / n,
             "wbc_friction_bound_active_fraction": self.friction_active / n,
             "wbc_com_shift_max_m": float(np.abs(self.com.shift).max()) if len(self.com.shift) else 0.0,
+            # when the controller put balance before upper-body tracking (s from the replay's start; None: never)
+            "wbc_balance_first_s": self.balance_first_s,
         }
 
 
