@@ -95,7 +95,8 @@ class SelfCollision:
         self.sphere_local = [
             go.placement.actInv(c) for go, c in zip(gm.geometryObjects, self.sphere_center, strict=True)
         ]
-        self.rest_distance = self.distances(np.asarray(rest, float)).distance  # [P] at the rest posture
+        self.rest_q = np.asarray(rest, float)
+        self.rest_distance = self.distances(self.rest_q).distance  # [P] at the rest posture
 
     @property
     def n_pairs(self) -> int:

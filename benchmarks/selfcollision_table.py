@@ -27,17 +27,21 @@ from bench.reference import build_problem  # noqa: E402
 from bench.robots import load_robot  # noqa: E402
 from methods import get, make_config  # noqa: E402
 
-VARIANTS = (("kinematic", "kinematic", []), ("alm", "alm", ["self_collision=false"]), ("alm+sc", "alm", []))
+VARIANTS = (
+    ("kinematic", "kinematic", []),
+    ("alm", "alm", ["self_collision=false"]),
+    ("alm+sc", "alm", ["self_collision=true"]),
+)
 
 
 def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> dict:
     m = get(method)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the machine is shared, wall time is not this run's
     res = m.retarget(problem, make_config(m, overrides))
-    solve = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    solve = time.process_time() - t0
+    t1 = time.process_time()
     plan = check_plan(problem.model, problem.limits, res.motion, collision=problem.collision)
-    check_ms = (time.perf_counter() - t1) * 1000 / res.motion.duration_s
+    check_ms = (time.process_time() - t1) * 1000 / res.motion.duration_s
     row = {
         "status": res.status,
         "min_d_mm": plan.min_self_distance_m * 1000,
@@ -63,6 +67,7 @@ def main() -> None:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
     ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument("--seconds", type=float, default=0.0, help="keep the first N s of each clip (0: all)")
     args = ap.parse_args()
     dirs = [d for d in os.environ.get("MIMICBENCH_CLIPS", "").split(os.pathsep) if d]
     clips = [c for c in find_clips(dirs) if any(c.name.startswith(p) for p in args.clips.split(","))]
@@ -70,6 +75,8 @@ def main() -> None:
     rows = []
     for clip in clips:
         human = load_clip(clip)
+        if args.seconds > 0 and human.duration_s > args.seconds:
+            human = human.window(0.0, args.seconds)
         for rname in args.robots.split(","):
             robot = load_robot(rname)
             problem = build_problem(human, robot)

@@ -48,6 +48,7 @@ from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
 from bench.rnea import rnea_derivatives, torques
+from bench.selfseparate import separated_problem
 from bench.smoothmove import PEAK_TO_MEAN_SPEED
 from bench.statics import static_ratio as _static_over
 from bench.verdict import POSITION_TOL_RAD, RATIO_TOL
@@ -99,6 +100,10 @@ class Config:
     collision_screen_m: float = 0.02  # pairs within d_min + this at a collision-grid sample get rows
     collision_window_s: float = 0.2  # ... at the grid samples this close in time
     collision_near_m: float = 0.005  # collision rows this close to d_min join the GN model
+    # with the constraint: q_c's frames first moved out of collision (bench.selfseparate) to
+    # d_min + this, so the solve starts feasible and tracks a reference it can reach
+    separate_reference: bool = True
+    separate_margin_m: float = 0.005
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -703,6 +708,7 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     """Solve; a solve that cannot meet a torque limit on the Algorithm-1 time axis is retried
     slower (the time axis x slowdown_factor, up to `slowdown_retries` times): accelerations, and
     with them the inertial torques, fall with the square of the stretch."""
+    problem, separated = _collision_free_reference(problem, config)
     result = _solve(problem, config)
     tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
     cfg = config
@@ -715,7 +721,19 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
         t_total += result.solve_time_s
         tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
     result.log["slowdown_tries"] = tries
+    if separated:
+        result.log["separated_reference"] = separated
     return result._replace(solve_time_s=t_total, iterations=sum(t["iterations"] for t in tries))
+
+
+def _collision_free_reference(problem: Problem, cfg: Config) -> tuple[Problem, dict]:
+    """With the constraint on: the problem with q_c out of self-collision (bench.selfseparate) to
+    d_min + separate_margin_m (pairs built closer: 3/4 of their gap at rest), and its log."""
+    sc = _collision(problem, cfg)
+    if sc is None or not cfg.separate_reference:
+        return problem, {}
+    target = np.minimum(sc.clearance(cfg.d_min_m) + cfg.separate_margin_m, 0.75 * np.maximum(sc.rest_distance, 0.0))
+    return separated_problem(problem, sc, target)
 
 
 def _check_config(cfg: Config) -> None:

@@ -1,0 +1,114 @@
+"""A collision-free reference: every frame of q_c moved the least out of self-collision.
+
+Why (issue 16): the human's hands rest on and swing past the thighs, and a robot's arms are
+thicker than a human's, so q_c itself collides (on 18 of 24 public clip x robot cases, down to
+-74 mm); an optimiser that tracks it starts infeasible and fights its own objective all the way
+(alm's constraint on that reference: not converged on 5 of 8 runs, 9-283x the time). Moving only
+the start posture put a step into the motion; here every frame moves, each by the least
+correction, so a frame clear of every pair by the target is not touched and the correction grows
+continuously from zero where a pair comes close: no step appears between frames.
+
+Per frame: Gauss-Newton on the active rows d_k(q) >= target_k (the pairs under their target),
+least-norm steps in the metric of the rest posture's joint inertias (M_jj: the waist, which
+carries the whole torso, moves less than a wrist), clipped to the joint bounds; repeated while a
+pair is under its target (a step that pushes another pair in is seen in the next round, which
+screens every pair again, for the frames that moved). The keypoint targets move with the robot's
+hands (the forward-kinematics displacement), so the objective does not pull them back in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from bench.problem import Problem
+from bench.selfcollision import SelfCollision
+
+SEPARATE_ITERATIONS = 12
+
+
+class Separated(NamedTuple):
+    q: np.ndarray  # [N, J] the frames, each at least its pairs' targets apart (or as near as it got)
+    moved_frames: int  # frames changed
+    max_change_rad: float  # largest change of one joint
+    worst_m: float  # least (distance - target) left over frames and pairs (>= -1e-4: met)
+    exact_calls: int  # coal distance evaluations
+
+
+def separate_frames(
+    col: SelfCollision,
+    q: np.ndarray,
+    target: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    weight: np.ndarray,
+    iterations: int = SEPARATE_ITERATIONS,
+) -> Separated:
+    """Each row of q [N, J] moved the least (metric diag(weight)) so that every pair k is at least
+    target[k] apart, within [lo, hi]."""
+    q = np.clip(np.asarray(q, float), lo, hi)
+    q0 = q.copy()
+    todo = np.arange(len(q))
+    calls, worst = 0, 0.0
+    winv = 1.0 / np.asarray(weight, float)
+    below = float(target.max()) if len(target) else 0.0
+    for _ in range(iterations):
+        rows, pairs, d = col.screen(q[todo], below)
+        calls += len(rows)
+        bad = d < target[pairs] - 1e-4
+        rows, pairs = todo[rows[bad]], pairs[bad]
+        worst = float((d[bad] - target[pairs]).min(initial=0.0))
+        if not len(rows):
+            worst = 0.0
+            break
+        dist, grad = col.row_distances(q[rows], pairs, gradient=True)
+        calls += len(rows)
+        for f in np.unique(rows):
+            sel = rows == f
+            G, r = grad[sel], target[pairs[sel]] - dist[sel] + 1e-3  # a millimetre past: no creeping
+            GW = G * winv
+            dq = GW.T @ np.linalg.solve(GW @ G.T + 1e-8 * np.eye(len(r)), r)
+            q[f] = np.clip(q[f] + np.clip(dq, -0.2, 0.2), lo, hi)
+        todo = np.unique(rows)
+    moved = np.abs(q - q0).max(axis=1) > 0
+    return Separated(q, int(moved.sum()), float(np.abs(q - q0).max(initial=0.0)), worst, calls)
+
+
+def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) -> tuple[Problem, dict]:
+    """`problem` with q_c made collision-free (separate_frames, clipped to the bounds) and the
+    keypoint targets moved with the hands; and a log of what changed."""
+    lim = problem.limits
+    model = problem.model
+    weight = np.maximum(np.diag(pin.crba(model, model.createData(), problem.q_start)), 1e-3)
+    sep = separate_frames(col, problem.q_ref, target, lim.q_min, lim.q_max, weight)
+    log = {
+        "frames": problem.n_frames,
+        "moved_frames": sep.moved_frames,
+        "max_change_rad": sep.max_change_rad,
+        "worst_left_m": sep.worst_m,
+        "exact_calls": sep.exact_calls,
+    }
+    if sep.moved_frames == 0:
+        return problem, log
+    moved = np.flatnonzero(np.abs(sep.q - np.clip(problem.q_ref, lim.q_min, lim.q_max)).max(axis=1) > 0)
+    kp = problem.keypoints_ref.copy()
+    before = np.clip(problem.q_ref[moved], lim.q_min, lim.q_max)
+    kp[moved] += _keypoints(problem, sep.q[moved]) - _keypoints(problem, before)
+    new = dataclasses.replace(problem, q_ref=sep.q, keypoints_ref=kp)
+    return new, log
+
+
+def _keypoints(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """[N, K, 3] the keypoint frames' positions at each row of q."""
+    model = problem.model
+    data = model.createData()
+    fids = [model.getFrameId(f) for f in problem.keypoint_frames]
+    out = np.empty((len(q), len(fids), 3))
+    for i, qi in enumerate(q):
+        pin.framesForwardKinematics(model, data, qi)
+        for k, f in enumerate(fids):
+            out[i, k] = data.oMf[f].translation
+    return out
