@@ -13,7 +13,13 @@ least-norm steps in the metric of the rest posture's joint inertias (M_jj: the w
 carries the whole torso, moves less than a wrist), clipped to the joint bounds; repeated while a
 pair is under its target (a step that pushes another pair in is seen in the next round, which
 screens every pair again, for the frames that moved). The keypoint targets move with the robot's
-hands (the forward-kinematics displacement), so the objective does not pull them back in.
+hands (the forward-kinematics displacement), so the objective does not pull them back in. The
+start and end postures (the IK of the first and last frames, where the plan rests) move the same
+way, so the lead-in blends two collision-free postures.
+
+Limit: a body driven straight through another (the arm swung head-on through a ball) gets
+corrections of opposite sign either side of the centre: the separated reference jumps there, and
+the solver's constraint, not the reference, has to find the way round.
 """
 
 from __future__ import annotations
@@ -28,6 +34,9 @@ from bench.problem import Problem
 from bench.selfcollision import SelfCollision
 
 SEPARATE_ITERATIONS = 12
+# Levenberg damping of the least-norm step, (m/rad)^2 in the unit metric: a pair whose distance the
+# joints hardly change (two links built next to each other) gets a small step, not a 1/|gradient| one
+DAMPING = 1e-3
 
 
 class Separated(NamedTuple):
@@ -70,7 +79,7 @@ def separate_frames(
             sel = rows == f
             G, r = grad[sel], target[pairs[sel]] - dist[sel] + 1e-3  # a millimetre past: no creeping
             GW = G * winv
-            dq = GW.T @ np.linalg.solve(GW @ G.T + 1e-8 * np.eye(len(r)), r)
+            dq = GW.T @ np.linalg.solve(GW @ G.T + DAMPING * np.eye(len(r)), r)
             q[f] = np.clip(q[f] + np.clip(dq, -0.2, 0.2), lo, hi)
         todo = np.unique(rows)
     moved = np.abs(q - q0).max(axis=1) > 0
@@ -91,13 +100,16 @@ def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) 
         "worst_left_m": sep.worst_m,
         "exact_calls": sep.exact_calls,
     }
-    if sep.moved_frames == 0:
+    # the start and end postures (the IK of the first and last frames) too: the plan rests there
+    ends = separate_frames(col, np.stack([problem.q_start, problem.q_end]), target, lim.q_min, lim.q_max, weight)
+    log["moved_rest_postures"] = ends.moved_frames
+    if sep.moved_frames == 0 and ends.moved_frames == 0:
         return problem, log
     moved = np.flatnonzero(np.abs(sep.q - np.clip(problem.q_ref, lim.q_min, lim.q_max)).max(axis=1) > 0)
     kp = problem.keypoints_ref.copy()
     before = np.clip(problem.q_ref[moved], lim.q_min, lim.q_max)
     kp[moved] += _keypoints(problem, sep.q[moved]) - _keypoints(problem, before)
-    new = dataclasses.replace(problem, q_ref=sep.q, keypoints_ref=kp)
+    new = dataclasses.replace(problem, q_ref=sep.q, keypoints_ref=kp, q_start=ends.q[0], q_end=ends.q[1])
     return new, log
 
 

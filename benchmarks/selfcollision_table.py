@@ -39,6 +39,8 @@ def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> 
     t0 = time.process_time()  # CPU time: the machine is shared, wall time is not this run's
     res = m.retarget(problem, make_config(m, overrides))
     solve = time.process_time() - t0
+    if res.motion is None:
+        return {"status": res.status, "error": res.message[:60], "solve_s": solve}
     t1 = time.process_time()
     plan = check_plan(problem.model, problem.limits, res.motion, collision=problem.collision)
     check_ms = (time.process_time() - t1) * 1000 / res.motion.duration_s
@@ -96,7 +98,7 @@ def _ratios(rows: list[dict]) -> None:
     base = {(r["clip"], r["robot"]): r for r in rows if r["variant"] == "alm"}
     for r in rows:
         b = base.get((r["clip"], r["robot"]))
-        if r["variant"] == "alm+sc" and b is not None:
+        if r["variant"] == "alm+sc" and b is not None and "rmse" in r and "rmse" in b:
             rmse, solve = r["rmse"] / b["rmse"], r["solve_s"] / b["solve_s"]
             print(f"{r['clip']} {r['robot']}: rmse x{rmse:.3f}, solve time x{solve:.2f}")
 

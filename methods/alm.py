@@ -984,7 +984,9 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
             chk = dense_check(problem.model, lim, spl, ax.t_end, cfg.check_rate_hz)
             new_times = _densified(_violating_times(chk, 1.0), knots, ax.t_end)
         self_check = cert.pop("self_check", None)  # arrays: not for the log
-        new_rows = solver.collision_rows_for(x, self_check) if more else 0
+        # collision rows only after a penetration: a plan clear at 1 kHz needs no other round for them
+        hit = self_check is not None and len(self_check["times"]) > 0
+        new_rows = solver.collision_rows_for(x, self_check) if more and hit else 0
         refinements.append(
             {
                 "constraint_samples": len(solver.cons.times),

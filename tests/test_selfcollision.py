@@ -145,7 +145,9 @@ def test_alm_constraint_avoids_the_obstacle():
     free = alm.retarget(p, alm.Config(knot_dt=0.08))
     assert check_plan(p.model, p.limits, free.motion, collision=col).min_self_distance_m < -0.1
     p = dataclasses.replace(p, collision=col)
-    res = alm.retarget(p, alm.Config(knot_dt=0.08, self_collision=True))  # off by default this round
+    # the constraint itself: the reference not separated first (it would jump across the ball's
+    # centre here, bench/selfseparate.py's limit)
+    res = alm.retarget(p, alm.Config(knot_dt=0.08, self_collision=True, separate_reference=False))
     assert res.status == "ok", res.message
     plan = check_plan(p.model, p.limits, res.motion, collision=col)
     assert plan.min_self_distance_m >= 0.0 and plan.self_collision_fraction == 0.0
@@ -153,3 +155,32 @@ def test_alm_constraint_avoids_the_obstacle():
     q = res.motion.sample(np.linspace(res.motion.t_start, res.motion.t_end, 400)).q
     assert q[:, 0].max() > 1.0 and np.abs(q[:, 1]).max() > 0.2  # past the ball, the elbow bent
     assert res.log["collision_rows"] > 0 and res.log["certification"]["min_self_distance_m"] >= 0.0
+
+
+# --- a collision-free reference (bench.selfseparate) ---------------------------------------------
+def test_separated_frames_clear_every_pair_without_a_step(g1):
+    """Frames sliding from the rest posture into the thighs and torso: every pair ends at least its
+    target apart, frames that were clear stay as they were, the joints stay in their bounds, and the
+    correction grows continuously (frame-to-frame steps like the input's, but for one)."""
+    from bench.selfseparate import separate_frames
+
+    robot, col = g1
+    lim = robot.limits
+    q0, q1 = robot.upper_rest_q, _near_posture(robot, np.random.default_rng(4))
+    s = np.linspace(0.0, 1.0, 30)
+    q = q0 + (q1 - q0) * s[:, None]
+    target = np.minimum(col.clearance(0.01) + 0.005, 0.75 * np.maximum(col.rest_distance, 0.0))
+    before = np.array([col.distances(x).distance for x in q])
+    assert before.min() < -0.01  # the last frames collide
+    out = separate_frames(col, q, target, lim.q_min, lim.q_max, np.ones(len(q0)))
+    after = np.array([col.distances(x).distance for x in out.q])
+    assert np.all(after >= target - 2e-4)
+    clear = np.all(before >= target, axis=1)
+    assert clear.any() and np.array_equal(out.q[clear], q[clear])
+    assert np.all((out.q >= lim.q_min - 1e-12) & (out.q <= lim.q_max + 1e-12))
+    step_in, step_out = np.abs(np.diff(q, axis=0)).max(), np.abs(np.diff(out.q, axis=0)).max()
+    # the correction grows with the penetration; where another pair comes in with another normal it
+    # can turn (one step of up to the 0.2 rad step clip: bench.selfseparate's known limit)
+    steps = np.abs(np.diff(out.q, axis=0)).max(axis=1)
+    assert np.sum(steps > 1.5 * step_in) <= 1 and step_out <= step_in + 0.2 + 1e-9, steps
+    assert out.moved_frames == int((~clear).sum()) and out.worst_m >= -1e-4
