@@ -29,11 +29,16 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.ndimage import gaussian_filter1d
 
 from bench.problem import Problem
 from bench.selfcollision import SelfCollision
 
 SEPARATE_ITERATIONS = 12
+SEPARATE_RATE_HZ = 30.0  # frames separated at about this rate, the correction interpolated between
+SMOOTH_S = 0.05  # s: the low-pass of the correction between passes (Gaussian sigma)
+SMOOTH_PASSES = 2
+KEYPOINTS_FROM_SEPARATED = True
 # Levenberg damping of the least-norm step, (m/rad)^2 in the unit metric: a pair whose distance the
 # joints hardly change (two links built next to each other) gets a small step, not a 1/|gradient| one
 DAMPING = 1e-3
@@ -86,13 +91,47 @@ def separate_frames(
     return Separated(q, int(moved.sum()), float(np.abs(q - q0).max(initial=0.0)), worst, calls)
 
 
+def separate_smoothly(
+    col: SelfCollision,
+    q: np.ndarray,
+    fps: float,
+    target: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    weight: np.ndarray,
+) -> Separated:
+    """separate_frames on the frames at about SEPARATE_RATE_HZ, the correction low-passed
+    (SMOOTH_S) and separated again, SMOOTH_PASSES times, then interpolated onto every frame: where
+    two pairs' corrections disagree from one frame to the next (another normal), the smoothed
+    correction is the start the next pass moves from, so the correction does not jump there."""
+    base = np.clip(np.asarray(q, float), lo, hi)
+    n = len(base)
+    stride = max(1, int(round(fps / SEPARATE_RATE_HZ)))
+    idx = np.unique(np.r_[np.arange(0, n, stride), n - 1])
+    sub = base[idx]
+    dq = np.zeros_like(sub)
+    calls = 0
+    sigma = SMOOTH_S * fps / stride
+    for p in range(SMOOTH_PASSES + 1):
+        sep = separate_frames(col, np.clip(sub + dq, lo, hi), target, lo, hi, weight)
+        calls += sep.exact_calls
+        dq = sep.q - sub
+        if p < SMOOTH_PASSES and len(dq) > 1:
+            dq = gaussian_filter1d(dq, sigma, axis=0, mode="nearest")
+    t = np.arange(n)
+    full = np.stack([np.interp(t, idx, dq[:, j]) for j in range(base.shape[1])], axis=1)
+    out = np.clip(base + full, lo, hi)
+    change = np.abs(out - base)
+    return Separated(out, int((change.max(axis=1) > 0).sum()), float(change.max(initial=0.0)), sep.worst_m, calls)
+
+
 def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) -> tuple[Problem, dict]:
     """`problem` with q_c made collision-free (separate_frames, clipped to the bounds) and the
     keypoint targets moved with the hands; and a log of what changed."""
     lim = problem.limits
     model = problem.model
     weight = np.maximum(np.diag(pin.crba(model, model.createData(), problem.q_start)), 1e-3)
-    sep = separate_frames(col, problem.q_ref, target, lim.q_min, lim.q_max, weight)
+    sep = separate_smoothly(col, problem.q_ref, problem.fps, target, lim.q_min, lim.q_max, weight)
     log = {
         "frames": problem.n_frames,
         "moved_frames": sep.moved_frames,
@@ -108,7 +147,10 @@ def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) 
     moved = np.flatnonzero(np.abs(sep.q - np.clip(problem.q_ref, lim.q_min, lim.q_max)).max(axis=1) > 0)
     kp = problem.keypoints_ref.copy()
     before = np.clip(problem.q_ref[moved], lim.q_min, lim.q_max)
-    kp[moved] += _keypoints(problem, sep.q[moved]) - _keypoints(problem, before)
+    if KEYPOINTS_FROM_SEPARATED:
+        kp[moved] = _keypoints(problem, sep.q[moved])
+    else:
+        kp[moved] += _keypoints(problem, sep.q[moved]) - _keypoints(problem, before)
     new = dataclasses.replace(problem, q_ref=sep.q, keypoints_ref=kp, q_start=ends.q[0], q_end=ends.q[1])
     return new, log
 
