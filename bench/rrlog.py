@@ -16,6 +16,8 @@ Entities (timeline `time`, seconds from the start of the replay):
                                    NaN where no foot pushes on the floor)
   plots/zmp_margin/no_support      SeriesPoints: a mark at -0.09 m for each sample without support
   plots/zmp_margin/plan            Scalars: the plan's rigid-body ZMP margin, m (100 Hz)
+  plots/self_contact/penetration_mm  Scalars: deepest robot-robot penetration, mm (every contact step,
+                                   0 at the plot rate elsewhere); plots/self_contact/over_1mm the line
 Everything goes through `rr.send_columns` (one call per entity), never per-frame `rr.log`.
 """
 
@@ -61,10 +63,13 @@ def blueprint(chains: tuple[str, ...] = ("torso_head", "left_arm", "right_arm"))
                 # 40x spike would otherwise flatten the rest
                 tabs("plots/torque_ratio", "|tau demanded| / tau_max", chains, axis_y=rrb.ScalarAxis(range=(0.0, 1.5))),
                 tabs("plots/q", "q sim vs plan", arms),
-                rrb.TimeSeriesView(
-                    origin="plots/zmp_margin",
-                    name="ZMP margin (m, + inside; marks: no support)",
-                    axis_y=rrb.ScalarAxis(range=(-0.1, 0.15)),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(
+                        origin="plots/zmp_margin",
+                        name="ZMP margin (m, + inside; marks: no support)",
+                        axis_y=rrb.ScalarAxis(range=(-0.1, 0.15)),
+                    ),
+                    rrb.TimeSeriesView(origin="plots/self_contact", name="self-contact: deepest penetration (mm)"),
                 ),
             ),
             column_shares=[3, 2],
@@ -354,6 +359,29 @@ def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
                 columns=rr.Scalars.columns(scalars=both.reshape(-1)).partition([2] * len(rows)),
             )
     _log_margins(rec, series, rows)
+    _log_self_contact(rec, series)
+
+
+def _log_self_contact(rec: rr.RecordingStream, series: Any) -> None:
+    """The deepest robot-robot penetration over time (mm, every step with a contact, 0 elsewhere at
+    the plot rate) and the 1 mm line the tables count steps over."""
+    pen = getattr(series, "self_penetration_m", None)
+    if pen is None:
+        return
+    rows = np.union1d(_every(series.times, PLOT_HZ), np.flatnonzero(pen > 0))
+    rec.log(
+        "plots/self_contact/penetration_mm",
+        rr.SeriesLines(names=["deepest robot-robot penetration (mm)"], colors=[[200, 40, 40]]),
+        static=True,
+    )
+    rec.send_columns(
+        "plots/self_contact/penetration_mm",
+        indexes=[_time(series.times[rows])],
+        columns=rr.Scalars.columns(scalars=1000.0 * pen[rows]),
+    )
+    rec.log("plots/self_contact/over_1mm", rr.SeriesLines(names=["1 mm"], colors=[[0, 0, 0]]), static=True)
+    ends = _time(series.times[[0, -1]])
+    rec.send_columns("plots/self_contact/over_1mm", indexes=[ends], columns=rr.Scalars.columns(scalars=[1.0, 1.0]))
 
 
 def _log_margins(rec: rr.RecordingStream, series: Any, rows: np.ndarray) -> None:

@@ -56,8 +56,14 @@ def test_rrd_holds_the_entities(recording):
         "/plots/zmp_margin/plan",
         "/plots/q/left_arm/left_elbow_joint",
         "/plots/q/right_arm/right_shoulder_pitch_joint",
+        "/plots/self_contact/penetration_mm",
     ):
         assert e in entities, e
+    # the self-contact series is the one the replay's figures come from
+    pen = result.series.self_penetration_m
+    assert pen is not None and len(pen) == len(result.series.times) and np.all(pen >= 0)
+    assert pen.max() == pytest.approx(result.metrics["self_penetration_max_m"], abs=1e-12)
+    assert np.count_nonzero(pen > 1e-3) == result.metrics["self_contact_steps_over_1mm"]
     meshes = [e for e in entities if e.startswith("/world/robot/") and "/mesh" in e]
     assert len(meshes) > 10
     summary = store.summary()

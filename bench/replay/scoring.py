@@ -41,6 +41,7 @@ class ReplaySeries(NamedTuple):
     plan_zmp_times: np.ndarray | None = None  # [P] s, the plan's rigid-body ZMP (bench.planzmp), 100 Hz
     plan_zmp_xy: np.ndarray | None = None  # [P, 2]
     plan_zmp_margin_m: np.ndarray | None = None  # [P]
+    self_penetration_m: np.ndarray | None = None  # [T] deepest robot-robot penetration (>= 0; 0: none)
 
 
 def score(
@@ -133,6 +134,7 @@ def score(
         foot_contact=feet,
         settle_s=settle_steps * rm.dt,
         motion_s=motion_steps * rm.dt,
+        self_penetration_m=None if tr.self_found is None else np.where(tr.self_found > 0, -tr.self_dist, 0.0).clip(0.0),
     )
     return metrics, series
 
