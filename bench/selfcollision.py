@@ -128,12 +128,12 @@ class SelfCollision:
         m, d, gm, gd = self.model, self.data, self.geometry_model, self.geometry_data
         dist = np.empty(len(pairs))
         grad = np.zeros((len(pairs), m.nv)) if gradient else None
-        last = None
+        # a new configuration where a row's differs from the previous row's (one vectorised test)
+        new = np.r_[True, np.any(q[1:] != q[:-1], axis=1)] if len(q) else np.zeros(0, bool)
         for r, k in enumerate(pairs):
-            if last is None or not np.array_equal(q[r], last):
+            if new[r]:
                 (pin.computeJointJacobians if gradient else pin.forwardKinematics)(m, d, q[r])
                 pin.updateGeometryPlacements(m, d, gm, gd)
-                last = q[r]
             a, b = self.pairs[k]
             dist[r], p1, p2, normal = self._exact(int(k))
             if gradient:

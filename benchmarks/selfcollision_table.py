@@ -69,6 +69,7 @@ def main() -> None:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
     ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument("--replay-variants", default="", help="replay only these variants (default: all)")
     ap.add_argument("--seconds", type=float, default=0.0, help="keep the first N s of each clip (0: all)")
     args = ap.parse_args()
     dirs = [d for d in os.environ.get("MIMICBENCH_CLIPS", "").split(os.pathsep) if d]
@@ -84,7 +85,8 @@ def main() -> None:
             problem = build_problem(human, robot)
             for label, method, overrides in variants:
                 row = {"clip": human.name[:28], "robot": rname, "variant": label}
-                row.update(run_one(problem, robot, method, overrides, not args.no_replay))
+                replay = not args.no_replay and (not args.replay_variants or label in args.replay_variants.split(","))
+                row.update(run_one(problem, robot, method, overrides, replay))
                 rows.append(row)
                 print(" | ".join(_fmt(v) for v in row.values()), flush=True)
     _ratios(rows)
