@@ -2,13 +2,14 @@
 constraint d_ij >= d_min (plan check at 1 kHz, MuJoCo replay), fidelity and solve time.
 
     MIMICBENCH_CLIPS=../shared/clips python benchmarks/selfcollision_table.py \
-        --clips cmu_02_05,cmu_02_10 --robots talos,g1 [--no-replay]
+        --clips cmu_02_05,cmu_02_10 --robots talos,g1 [--no-replay] [--seconds 6] \
+        [--variants alm,alm+sc] [--replay-variants alm+sc]
 
 One row per clip x robot x variant: status, plan min_self_distance_m (pair), self_collision_fraction,
-joint RMSE (time-normalised, the plan check's fidelity), solve time, the plan check's own time
-(ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
-penetration. Ratios alm+constraint / alm are printed under the table. Run it on an idle machine
-for timings you quote (the machine this was written on was shared).
+joint RMSE (time-normalised, the plan check's fidelity), solve time (CPU s), the plan check's
+own time (CPU ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
+penetration, fell. Ratios alm+constraint / alm are printed under the table. `--seconds N` keeps
+the first N s of each clip (a cheap subset). Times are CPU time (the machine may be shared).
 """
 
 from __future__ import annotations
