@@ -12,8 +12,10 @@ Per frame: Gauss-Newton on the active rows d_k(q) >= target_k (the pairs under t
 least-norm steps in the metric of the rest posture's joint inertias (M_jj: the waist, which
 carries the whole torso, moves less than a wrist), clipped to the joint bounds; repeated while a
 pair is under its target (a step that pushes another pair in is seen in the next round, which
-screens every pair again, for the frames that moved). The keypoint targets move with the robot's
-hands (the forward-kinematics displacement), so the objective does not pull them back in. The
+screens every pair again, for the frames that moved). The keypoint targets of a moved frame are
+the moved posture's own (its forward kinematics): the human's hand sits where the robot's thigh
+is, and a target kept there (even shifted by the hands' displacement) pulled alm's plan 80 mm
+back into the body (Talos, punch) although the reference was clear. The
 start and end postures (the IK of the first and last frames, where the plan rests) move the same
 way, so the lead-in blends two collision-free postures.
 
@@ -38,7 +40,6 @@ SEPARATE_ITERATIONS = 12
 SEPARATE_RATE_HZ = 30.0  # frames separated at about this rate, the correction interpolated between
 SMOOTH_S = 0.05  # s: the low-pass of the correction between passes (Gaussian sigma)
 SMOOTH_PASSES = 2
-KEYPOINTS_FROM_SEPARATED = True
 # Levenberg damping of the least-norm step, (m/rad)^2 in the unit metric: a pair whose distance the
 # joints hardly change (two links built next to each other) gets a small step, not a 1/|gradient| one
 DAMPING = 1e-3
@@ -48,7 +49,7 @@ class Separated(NamedTuple):
     q: np.ndarray  # [N, J] the frames, each at least its pairs' targets apart (or as near as it got)
     moved_frames: int  # frames changed
     max_change_rad: float  # largest change of one joint
-    worst_m: float  # least (distance - target) left over frames and pairs (>= -1e-4: met)
+    worst_m: float  # least (distance - target) at the last screening (>= -1e-4: met; before the last step)
     exact_calls: int  # coal distance evaluations
 
 
@@ -146,11 +147,7 @@ def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) 
         return problem, log
     moved = np.flatnonzero(np.abs(sep.q - np.clip(problem.q_ref, lim.q_min, lim.q_max)).max(axis=1) > 0)
     kp = problem.keypoints_ref.copy()
-    before = np.clip(problem.q_ref[moved], lim.q_min, lim.q_max)
-    if KEYPOINTS_FROM_SEPARATED:
-        kp[moved] = _keypoints(problem, sep.q[moved])
-    else:
-        kp[moved] += _keypoints(problem, sep.q[moved]) - _keypoints(problem, before)
+    kp[moved] = _keypoints(problem, sep.q[moved])
     new = dataclasses.replace(problem, q_ref=sep.q, keypoints_ref=kp, q_start=ends.q[0], q_end=ends.q[1])
     return new, log
 
