@@ -128,7 +128,7 @@ def separate_smoothly(
 
 def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) -> tuple[Problem, dict]:
     """`problem` with q_c made collision-free (separate_frames, clipped to the bounds) and the
-    keypoint targets moved with the hands; and a log of what changed."""
+    keypoint targets of the moved frames from the moved postures; and a log of what changed."""
     lim = problem.limits
     model = problem.model
     weight = np.maximum(np.diag(pin.crba(model, model.createData(), problem.q_start)), 1e-3)
