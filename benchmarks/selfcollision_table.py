@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.clips import find_clips, load_clip  # noqa: E402
@@ -57,8 +59,15 @@ def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> 
     if replay:
         from bench.replay import replay as run_replay
 
-        sim = run_replay(robot, res.motion).metrics
+        out = run_replay(robot, res.motion)
+        sim, series = out.metrics, out.series
         row["contact_steps_gt1mm"] = sim.get("self_contact_steps_over_1mm")
+        # a robot that falls hits itself on the way down: the steps before the fall apart
+        fall = sim.get("fall_time_s")
+        pen = series.self_penetration_m
+        if pen is not None:
+            end = series.settle_s + fall if sim.get("fell") and fall is not None else np.inf
+            row["before_fall_gt1mm"] = int(np.count_nonzero((pen > 1e-3) & (series.times < end)))
         row["pen_max_mm"] = 1000 * sim.get("self_penetration_max_m", float("nan"))
         row["fell"] = sim.get("fell")
     return row
