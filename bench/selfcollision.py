@@ -95,7 +95,8 @@ class SelfCollision:
         self.sphere_local = [
             go.placement.actInv(c) for go, c in zip(gm.geometryObjects, self.sphere_center, strict=True)
         ]
-        self.rest_distance = self.distances(np.asarray(rest, float)).distance  # [P] at the rest posture
+        self.rest_q = np.asarray(rest, float)
+        self.rest_distance = self.distances(self.rest_q).distance  # [P] at the rest posture
 
     @property
     def n_pairs(self) -> int:
@@ -127,12 +128,12 @@ class SelfCollision:
         m, d, gm, gd = self.model, self.data, self.geometry_model, self.geometry_data
         dist = np.empty(len(pairs))
         grad = np.zeros((len(pairs), m.nv)) if gradient else None
-        last = None
+        # a new configuration where a row's differs from the previous row's (one vectorised test)
+        new = np.r_[True, np.any(q[1:] != q[:-1], axis=1)] if len(q) else np.zeros(0, bool)
         for r, k in enumerate(pairs):
-            if last is None or not np.array_equal(q[r], last):
+            if new[r]:
                 (pin.computeJointJacobians if gradient else pin.forwardKinematics)(m, d, q[r])
                 pin.updateGeometryPlacements(m, d, gm, gd)
-                last = q[r]
             a, b = self.pairs[k]
             dist[r], p1, p2, normal = self._exact(int(k))
             if gradient:

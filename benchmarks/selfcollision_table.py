@@ -2,13 +2,14 @@
 constraint d_ij >= d_min (plan check at 1 kHz, MuJoCo replay), fidelity and solve time.
 
     MIMICBENCH_CLIPS=../shared/clips python benchmarks/selfcollision_table.py \
-        --clips cmu_02_05,cmu_02_10 --robots talos,g1 [--no-replay]
+        --clips cmu_02_05,cmu_02_10 --robots talos,g1 [--no-replay] [--seconds 6] \
+        [--variants alm,alm+sc] [--replay-variants alm+sc]
 
 One row per clip x robot x variant: status, plan min_self_distance_m (pair), self_collision_fraction,
-joint RMSE (time-normalised, the plan check's fidelity), solve time, the plan check's own time
-(ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
-penetration. Ratios alm+constraint / alm are printed under the table. Run it on an idle machine
-for timings you quote (the machine this was written on was shared).
+joint RMSE (time-normalised, the plan check's fidelity), solve time (CPU s), the plan check's
+own time (CPU ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
+penetration, fell. Ratios alm+constraint / alm are printed under the table. `--seconds N` keeps
+the first N s of each clip (a cheap subset). Times are CPU time (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.clips import find_clips, load_clip  # noqa: E402
@@ -27,17 +30,23 @@ from bench.reference import build_problem  # noqa: E402
 from bench.robots import load_robot  # noqa: E402
 from methods import get, make_config  # noqa: E402
 
-VARIANTS = (("kinematic", "kinematic", []), ("alm", "alm", ["self_collision=false"]), ("alm+sc", "alm", []))
+VARIANTS = (
+    ("kinematic", "kinematic", []),
+    ("alm", "alm", ["self_collision=false"]),
+    ("alm+sc", "alm", ["self_collision=true"]),
+)
 
 
 def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> dict:
     m = get(method)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the machine is shared, wall time is not this run's
     res = m.retarget(problem, make_config(m, overrides))
-    solve = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    solve = time.process_time() - t0
+    if res.motion is None:
+        return {"status": res.status, "error": res.message[:60], "solve_s": solve}
+    t1 = time.process_time()
     plan = check_plan(problem.model, problem.limits, res.motion, collision=problem.collision)
-    check_ms = (time.perf_counter() - t1) * 1000 / res.motion.duration_s
+    check_ms = (time.process_time() - t1) * 1000 / res.motion.duration_s
     row = {
         "status": res.status,
         "min_d_mm": plan.min_self_distance_m * 1000,
@@ -50,8 +59,15 @@ def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> 
     if replay:
         from bench.replay import replay as run_replay
 
-        sim = run_replay(robot, res.motion).metrics
+        out = run_replay(robot, res.motion)
+        sim, series = out.metrics, out.series
         row["contact_steps_gt1mm"] = sim.get("self_contact_steps_over_1mm")
+        # a robot that falls hits itself on the way down: the steps before the fall apart
+        fall = sim.get("fall_time_s")
+        pen = series.self_penetration_m
+        if pen is not None:
+            end = series.settle_s + fall if sim.get("fell") and fall is not None else np.inf
+            row["before_fall_gt1mm"] = int(np.count_nonzero((pen > 1e-3) & (series.times < end)))
         row["pen_max_mm"] = 1000 * sim.get("self_penetration_max_m", float("nan"))
         row["fell"] = sim.get("fell")
     return row
@@ -63,6 +79,8 @@ def main() -> None:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--variants", default=",".join(v[0] for v in VARIANTS))
     ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument("--replay-variants", default="", help="replay only these variants (default: all)")
+    ap.add_argument("--seconds", type=float, default=0.0, help="keep the first N s of each clip (0: all)")
     args = ap.parse_args()
     dirs = [d for d in os.environ.get("MIMICBENCH_CLIPS", "").split(os.pathsep) if d]
     clips = [c for c in find_clips(dirs) if any(c.name.startswith(p) for p in args.clips.split(","))]
@@ -70,12 +88,15 @@ def main() -> None:
     rows = []
     for clip in clips:
         human = load_clip(clip)
+        if args.seconds > 0 and human.duration_s > args.seconds:
+            human = human.window(0.0, args.seconds)
         for rname in args.robots.split(","):
             robot = load_robot(rname)
             problem = build_problem(human, robot)
             for label, method, overrides in variants:
                 row = {"clip": human.name[:28], "robot": rname, "variant": label}
-                row.update(run_one(problem, robot, method, overrides, not args.no_replay))
+                replay = not args.no_replay and (not args.replay_variants or label in args.replay_variants.split(","))
+                row.update(run_one(problem, robot, method, overrides, replay))
                 rows.append(row)
                 print(" | ".join(_fmt(v) for v in row.values()), flush=True)
     _ratios(rows)
@@ -89,7 +110,7 @@ def _ratios(rows: list[dict]) -> None:
     base = {(r["clip"], r["robot"]): r for r in rows if r["variant"] == "alm"}
     for r in rows:
         b = base.get((r["clip"], r["robot"]))
-        if r["variant"] == "alm+sc" and b is not None:
+        if r["variant"] == "alm+sc" and b is not None and "rmse" in r and "rmse" in b:
             rmse, solve = r["rmse"] / b["rmse"], r["solve_s"] / b["solve_s"]
             print(f"{r['clip']} {r['robot']}: rmse x{rmse:.3f}, solve time x{solve:.2f}")
 

@@ -24,7 +24,11 @@
    each other, on a one-per-knot grid over 0.2 s windows around where they do; analytic
    gradients from the witness points and frame Jacobians; only the rows the sphere or travel
    bounds cannot clear are computed exactly. Certification also asks for no penetration at
-   1 kHz; penetrations found there become rows.
+   1 kHz; penetrations found there become rows. Before all that, q_c's frames and the rest
+   postures are moved out of collision (bench.selfseparate: the least correction, smoothed, with
+   the keypoint targets of the moved frames from the moved postures), so the solve starts
+   feasible and tracks a reference it can reach (without it, 5 of 8 measured runs ended
+   not_converged: the objective pulled the arms into the thighs against the rows).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from bench.plancheck import check_plan
 from bench.problem import Problem
 from bench.retime import retime, torque_stretch
 from bench.rnea import rnea_derivatives, torques
+from bench.selfseparate import separated_problem
 from bench.smoothmove import PEAK_TO_MEAN_SPEED
 from bench.statics import static_ratio as _static_over
 from bench.verdict import POSITION_TOL_RAD, RATIO_TOL
@@ -91,14 +96,19 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
-    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default this round:
-    # on 5 of 8 measured clip x robot runs the constrained solve ended not_converged, at 9-283x the time
-    # (issue 16 note); the plan check reports self-collision for every plan either way.
+    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default: with the
+    # separated reference every measured run (first 6 s of the public clips) is ok and clear at 1 kHz,
+    # but at 2.7-92x the unconstrained solve time (issue 16: <= 2x); the plan check reports
+    # self-collision for every plan either way.
     self_collision: bool = False
     d_min_m: float = 0.01  # least distance the solver keeps between two bodies
     collision_screen_m: float = 0.02  # pairs within d_min + this at a collision-grid sample get rows
     collision_window_s: float = 0.2  # ... at the grid samples this close in time
     collision_near_m: float = 0.005  # collision rows this close to d_min join the GN model
+    # with the constraint: q_c's frames first moved out of collision (bench.selfseparate) to
+    # d_min + this, so the solve starts feasible and tracks a reference it can reach
+    separate_reference: bool = True
+    separate_margin_m: float = 0.005
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -721,6 +731,7 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
     """Solve; a solve that cannot meet a torque limit on the Algorithm-1 time axis is retried
     slower (the time axis x slowdown_factor, up to `slowdown_retries` times): accelerations, and
     with them the inertial torques, fall with the square of the stretch."""
+    problem, separated = _collision_free_reference(problem, config)
     result = _solve(problem, config)
     tries = [dict(time_scale=config.time_scale, status=result.status, iterations=result.iterations)]
     cfg = config
@@ -733,7 +744,19 @@ def _retarget(problem: Problem, config: Config) -> MethodResult:
         t_total += result.solve_time_s
         tries.append(dict(time_scale=cfg.time_scale, status=result.status, iterations=result.iterations))
     result.log["slowdown_tries"] = tries
+    if separated:
+        result.log["separated_reference"] = separated
     return result._replace(solve_time_s=t_total, iterations=sum(t["iterations"] for t in tries))
+
+
+def _collision_free_reference(problem: Problem, cfg: Config) -> tuple[Problem, dict]:
+    """With the constraint on: the problem with q_c out of self-collision (bench.selfseparate) to
+    d_min + separate_margin_m (pairs built closer: 3/4 of their gap at rest), and its log."""
+    sc = _collision(problem, cfg)
+    if sc is None or not cfg.separate_reference:
+        return problem, {}
+    target = np.minimum(sc.clearance(cfg.d_min_m) + cfg.separate_margin_m, 0.75 * np.maximum(sc.rest_distance, 0.0))
+    return separated_problem(problem, sc, target)
 
 
 def _check_config(cfg: Config) -> None:
@@ -984,7 +1007,9 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
             chk = dense_check(problem.model, lim, spl, ax.t_end, cfg.check_rate_hz)
             new_times = _densified(_violating_times(chk, 1.0), knots, ax.t_end)
         self_check = cert.pop("self_check", None)  # arrays: not for the log
-        new_rows = solver.collision_rows_for(x, self_check) if more else 0
+        # collision rows only after a penetration: a plan clear at 1 kHz needs no other round for them
+        hit = self_check is not None and len(self_check["times"]) > 0
+        new_rows = solver.collision_rows_for(x, self_check) if more and hit else 0
         refinements.append(
             {
                 "constraint_samples": len(solver.cons.times),
