@@ -42,6 +42,11 @@ class LegState(NamedTuple):
     feet: tuple = ()  # bench.legkin.FootKinematics of each foot at q
 
 
+class LegSplit(NamedTuple):
+    G: np.ndarray  # [T, L, 6] leg torques = tau_legs - G base rows (the floor's push at the corners)
+    free: np.ndarray  # [T, K E] the split's positive pyramid-edge weights (its active set)
+
+
 class ZmpRows(NamedTuple):
     """Edges a_e . z <= b_e of the support polygon shrunk by a margin: a [E, 2] unit outward
     normals, b [E] offsets (world, metres)."""
@@ -211,9 +216,38 @@ class StandingBody:
         (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
         where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
         `legs` kept (the feet fixed: their rotations are the standing ones)."""
-        wb = self.wb
+        gen, leg_rows = self._corner_jacobians(legs)
+        fk = self._corner_forces(gen, tau[:, :6])
+        out = tau[:, self.wb.legs_v].copy()
+        for k, (i, Jk) in enumerate(leg_rows):
+            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
+        return out
+
+    def leg_split(self, legs: LegState, base: np.ndarray, free: np.ndarray | None = None) -> LegSplit:
+        """The linear map G [T, L, 6] with leg_torques = tau_legs - G base for the base rows `base`
+        [T, 6] at these legs: on the set of pyramid-edge weights the split leaves positive (`free`
+        [T, K E], found here unless given) the regularised NNLS is the least squares
+        (A_S^T A_S + reg^2 I)^-1 A_S^T b, linear in b; the set is locally constant, so G is the
+        leg torques' exact derivative by the base rows, and G at displaced legs (the same `free`)
+        their derivative by the geometry. (A_S^T (A_S A_S^T + reg^2 I)^-1, the same matrix: a 6 x 6
+        solve, well conditioned where A_S^T A_S + reg^2 I is not.)"""
+        gen, leg_rows = self._corner_jacobians(legs)
+        A, scale, reg, E = self._split_matrix(gen)
+        if free is None:
+            free = self._corner_weights(A, base * scale, reg) > 0.0
+        T = len(free)
+        As = A * free[:, None, :]  # A_S: the free columns (push-through: A_S^T (A_S A_S^T + reg^2 I)^-1, 6 x 6)
+        M = As @ As.transpose(0, 2, 1) + reg**2 * np.eye(6)
+        X = np.linalg.solve(M, As).transpose(0, 2, 1) * scale[None, None, :]  # weights per base row [T, K E, 6]
+        F = np.einsum("tkec,ei->tkic", X.reshape(T, -1, len(E), 6), E)  # corner forces per base row
+        G = np.zeros((T, len(self.wb.legs_v), 6))
+        for k, (i, Jk) in enumerate(leg_rows):
+            G[:, self.foot_cols[i]] += np.einsum("til,tic->tlc", Jk, F[:, k])
+        return LegSplit(G, free)
+
+    def _corner_jacobians(self, legs: LegState) -> tuple[np.ndarray, list]:
+        """The corners' base columns [T, K, 3, 6] and, per corner, (foot, leg columns [T, 3, 6])."""
         Jb, Jl = legs.foot_jacobians
-        T = len(tau)
         gen, leg_rows = [], []
         for i, (foot, cs) in enumerate(zip(self.targets, self.corners, strict=True)):
             Rf = foot.rotation
@@ -223,26 +257,29 @@ class StandingBody:
                 S = pin.skew(Rf @ c)
                 gen.append(lin_b - S @ ang_b)
                 leg_rows.append((i, lin_l - S @ ang_l))
-        gen = np.stack(gen, axis=1)  # [T, K, 3, 6]
-        fk = self._corner_forces(gen, tau[:, :6])
-        out = tau[:, wb.legs_v].copy()
-        for k, (i, Jk) in enumerate(leg_rows):
-            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
-        del T
-        return out
+        return np.stack(gen, axis=1), leg_rows
 
-    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+    def _split_matrix(self, gen: np.ndarray):
+        """bench.footforce.CornerForces' scaled A [T, 6, K E], scale [6], reg and edges."""
         probe = CornerForces(gen[0], self.edges)
         E, reg, scale = probe.edges, probe.reg, probe.scale
         T, K = gen.shape[:2]
         A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
-        b = wrench * scale
+        return A, scale, reg, E
+
+    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+        """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched)."""
         AAt = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(6)
         x = np.einsum("tdn,td->tn", A, np.linalg.solve(AAt, b[..., None])[..., 0])
         for k in np.flatnonzero(x.min(axis=1) < 0.0):
             x[k] = _nnls(A[k], b[k], reg)
-        return np.einsum("tke,ei->tki", x.reshape(T, K, len(E)), E)
+        return x
+
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+        A, scale, reg, E = self._split_matrix(gen)
+        x = self._corner_weights(A, wrench * scale, reg)
+        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E)
 
     def zmp(self, wrench: np.ndarray) -> np.ndarray:
         """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""

@@ -7,7 +7,7 @@ Per clip x robot: alm's status, time and fidelity, its upper-body-only plan ZMP 
 (bench.planzmp, pelvis and legs at standing); alm_zmp's status, time, fidelity, the whole-body
 check (bench.wholebodycheck: ZMP margin, every joint's torque / speed / position, legs included)
 and the ratios fidelity_zmp / fidelity_alm, time_zmp / time_alm. --window a:b cuts every clip to
-[a, b] s (small runs on a shared machine). Run on an idle machine for the times you quote.
+[a, b] s (small runs on a shared machine). Solve times are CPU seconds (time.process_time).
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ from bench.wholebody import StandingBody  # noqa: E402
 
 def run(problem, name):
     m = methods.get(name)
-    t = time.perf_counter()
+    t = time.process_time()  # CPU time: the machine is shared (one BLAS thread, as the methods run)
     r = m.retarget(problem, methods.make_config(m, []))
-    return r, time.perf_counter() - t, fidelity(problem, r.motion)
+    return r, time.process_time() - t, fidelity(problem, r.motion)
 
 
 def row(clip, robot, problem, plot_dir=None):

@@ -10,10 +10,13 @@ re-timing, quartic B-splines with rest ends, the augmented Lagrangian's outer an
   regulariser) + `pelvis_z_weight` x mean (p_z(t_n) - z_c[n])^2, the human's scaled vertical
   pelvis motion (the seed keeps it), + a small regulariser on p and p'';
 - constraints, at the constraint samples: the upper body's torques by free-flyer RNEA with the
-  pelvis and the legs moving; the ZMP of the whole body inside the soles' hull shrunk by
-  `zmp_margin_m` (rows linear in the floor wrench, bench.wholebody.ZmpRows) and a vertical floor
-  force >= `min_normal_share` x the weight; the legs' positions and velocities; the upper body's
-  speeds and positions through the spline's control polygons (exact, as `alm`); the pelvis in a box.
+  pelvis and the legs moving; the legs' torques, the same RNEA rows minus the floor's push at the
+  sole corners (bench.wholebody.leg_torques: what the 1 kHz check and the replay's feed-forward
+  use; derivatives through its linear split map G, bench.wholebody.leg_split); the ZMP of the
+  whole body inside the soles' hull shrunk by `zmp_margin_m` (rows linear in the floor wrench,
+  bench.wholebody.ZmpRows) and a vertical floor force >= `min_normal_share` x the weight; the
+  legs' positions and velocities; the upper body's speeds and positions through the spline's
+  control polygons (exact, as `alm`); the pelvis in a box.
 - derivatives: pinocchio's free-flyer RNEA derivatives chained through the legs' K and the spline
   basis; the legs' rates' own dependence on p and p' (second-order leg kinematics: K changing with
   p, the feet's Jdot v) by differences of the leg inverse kinematics along the three pelvis axes
@@ -75,7 +78,9 @@ class Config(alm.Config):
 
 class _Rows:
     """The constraint rows at the samples, from the raw quantities h = [tau_up (J), floor wrench
-    (6), q_legs (L), qd_legs (L)]: every group is linear in h (`R`, one row per quantity)."""
+    (6), q_legs (L), qd_legs (L), tau_legs (L)]: every group is linear in h (`R`, one row per
+    quantity). tau_legs are the check's and the replay's leg torques (bench.wholebody.leg_torques:
+    the RNEA rows minus the floor's push at the sole corners)."""
 
     def __init__(self, body: StandingBody, robot, cfg: Config, tau_lim: np.ndarray):
         self.zrows: ZmpRows = shrunk_edges(body.hull, cfg.zmp_margin_m)
@@ -86,31 +91,35 @@ class _Rows:
         self.leg_lo = lim.q_min[legs] + cfg.q_margin_rad
         self.leg_hi = lim.q_max[legs] - cfg.q_margin_rad
         self.leg_qd = cfg.margin * lim.qd_max[legs]
+        self.leg_tau = cfg.margin * lim.tau_max[legs]
         self.tau_lim = tau_lim
         J, L, E = len(tau_lim), len(legs), len(self.zrows.b)
         self.J, self.L = J, L
-        self.nh = J + 6 + 2 * L
-        R = np.zeros((J + E + 1 + 2 * L, self.nh))
+        self.nh = J + 6 + 3 * L
+        R = np.zeros((J + E + 1 + 3 * L, self.nh))
         R[:J, :J] = np.diag(1 / tau_lim)
         R[J : J + E, J : J + 6] = self.zrows.jacobian() / self.zs
         R[J + E, J + 2] = -1 / self.W
         R[J + E + 1 : J + E + 1 + L, J + 6 : J + 6 + L] = np.eye(L)
-        R[J + E + 1 + L :, J + 6 + L :] = np.diag(1 / self.leg_qd)
+        R[J + E + 1 + L : J + E + 1 + 2 * L, J + 6 + L : J + 6 + 2 * L] = np.diag(1 / self.leg_qd)
+        R[J + E + 1 + 2 * L :, J + 6 + 2 * L :] = np.diag(1 / self.leg_tau)
         self.R = R
-        self.sizes = (J, E, 1, L, L)
+        self.sizes = (J, E, 1, L, L, L)
 
     def groups(self, h: np.ndarray) -> list[np.ndarray]:
         J, L = self.J, self.L
         t = h[:, :J] / self.tau_lim
         w = h[:, J : J + 6]
         q = h[:, J + 6 : J + 6 + L]
-        v = h[:, J + 6 + L :] / self.leg_qd
+        v = h[:, J + 6 + L : J + 6 + 2 * L] / self.leg_qd
+        lt = h[:, J + 6 + 2 * L :] / self.leg_tau
         return [
             np.stack([t - 1, -t - 1]),
             (self.zrows.values(w) / self.zs)[None],
             ((self.share * self.W - w[:, 2:3]) / self.W)[None],
             np.stack([q - self.leg_hi, self.leg_lo - q]),
             np.stack([v - 1, -v - 1]),
+            np.stack([lt - 1, -lt - 1]),
         ]
 
     def h_gradient(self, phi: list[np.ndarray], rho: float) -> np.ndarray:
@@ -206,7 +215,7 @@ class _Solver:
         tau, wrench = b.inverse_dynamics(Q, V, A)
         self.stats["rnea"] += len(Q)
         self.stats["leg_ik"] += len(Q)
-        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd], axis=1)
+        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, b.leg_torques(tau, legs)], axis=1)
         return zs, legs, Q, V, A, tau, h
 
     def _full(self, up, pel, legs):
@@ -222,8 +231,8 @@ class _Solver:
         out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
         Xf = np.zeros((6, 6))
         Xf[:3, :3] = Xf[3:, 3:] = b.R
-        dqd_p, dqdd_p, dqdd_pd = self._leg_sensitivities(rows, Q, V, A, legs)
-        lv = wb.legs_v
+        dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau)
+        lv, lt = wb.legs_v, slice(J + 6 + 2 * L, J + 6 + 3 * L)
         for i, k in enumerate(rows):
             dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
             dq, dv, da = (np.array(x) for x in (dq, dv, da))
@@ -240,18 +249,22 @@ class _Solver:
             for nu, DP in enumerate(DPs):
                 out[nu][i, :J] = DP[self.up_v]
                 out[nu][i, J : J + 6] = Xf @ DP[:6]
+                out[nu][i, lt] = DP[lv] - G[i] @ DP[:6]  # the split at fixed corners ...
+            out[0][i, lt, J:] -= dGb[i]  # ... and the corners' Jacobians moving with the legs
             out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
             out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
-            out[0][i, J + 6 + L :, J:] = dqd_p[i]
-            out[1][i, J + 6 + L :, J:] = legs.K[k]
+            out[0][i, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p[i]
+            out[1][i, J + 6 + L : J + 6 + 2 * L, J:] = legs.K[k]
         self.stats["rnea_derivatives"] += n
         return out
 
-    def _leg_sensitivities(self, rows, Q, V, A, legs):
+    def _leg_sensitivities(self, rows, Q, V, A, legs, tau):
         """d qd_legs / dp, d qdd_legs / dp, d qdd_legs / dp' [n, L, 3] at the samples `rows` (d q_legs
-        / dp = K and d qd_legs / dp' = K are exact already). The p-columns: forward differences of
-        the legs' inverse kinematics along the three axes (second-order kinematics); the
-        p'-columns: central differences, exact (qdd_legs is quadratic in p')."""
+        / dp = K and d qd_legs / dp' = K are exact already), the leg torques' split G [n, L, 6] of
+        the base rows and its change with p applied to them, dG/dp base [n, L, 3]. The p-columns:
+        forward differences of the legs' inverse kinematics along the three axes (second-order
+        kinematics, the corners' Jacobians); the p'-columns: central differences, exact (qdd_legs
+        is quadratic in p')."""
         b = self.body
         p = Q[rows, :3] - b.wb.q0[:3]
         pd, pdd = V[rows, :3] @ b.R.T, A[rows, :3] @ b.R.T
@@ -259,18 +272,22 @@ class _Solver:
         base = b.legs(p, pd, pdd, q_init=q0, tol=1e-13)
         eps, h = 1e-6, 0.1
         n, L = len(rows), base.q.shape[1]
-        out = [np.empty((n, L, 3)) for _ in range(3)]
+        out = [np.empty((n, L, 3)) for _ in range(4)]
+        base_rows = tau[rows, :6]
+        split = b.leg_split(base, base_rows)
         for c in range(3):
             e = np.zeros(3)
             e[c] = 1.0
             lp = b.legs(p + eps * e, pd, pdd, q_init=base.q + eps * base.K[:, :, c], tol=1e-13)
             out[0][:, :, c] = (lp.qd - base.qd) / eps
             out[1][:, :, c] = (lp.qdd - base.qdd) / eps
+            Gc = b.leg_split(lp, base_rows, split.free).G
+            out[3][:, :, c] = np.einsum("tlc,tc->tl", Gc - split.G, base_rows) / eps
             dv = h * base.K[:, :, c]  # the same positions: only the speeds (and Jdot v) change
             up, dn = b.qdd_from_drift(base, base.qd + dv, pdd), b.qdd_from_drift(base, base.qd - dv, pdd)
             out[2][:, :, c] = (up - dn) / (2 * h)
         self.stats["leg_ik"] += 4 * n
-        return out
+        return out[0], out[1], out[2], split.G, out[3]
 
     def h_at(self, z0, z1, z2, q_init=None):
         """h of single samples from the splines' values z0, z1, z2 [n, nJ] (the finite-difference
@@ -279,7 +296,7 @@ class _Solver:
         legs = self.body.legs(z0[:, J:], z1[:, J:], z2[:, J:], q_init=q_init)
         Q, V, A = self._full((z0[:, :J], z1[:, :J], z2[:, :J]), (z0[:, J:], z1[:, J:], z2[:, J:]), legs)
         tau, wrench = self.body.inverse_dynamics(Q, V, A)
-        return np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd], axis=1)
+        return np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, self.body.leg_torques(tau, legs)], axis=1)
 
     def _h_derivatives_fd(self, rows, zs):
         eps = self.cfg.fd_step
@@ -415,12 +432,10 @@ def _certify(robot, motion: Motion, pelvis: BSpline, cfg: Config) -> tuple[dict,
 
 def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
     """Local worst samples of every check the 1 kHz pass failed that the solver has rows for: ZMP
-    margin under the certified one, an upper-body torque or a leg speed over its limit (the legs'
-    torques are checked, not constrained: more samples would not help them)."""
+    margin under the certified one, a torque (legs included) or a leg speed over its limit."""
     lim = robot.full_limits
-    upper = [robot.joint_names.index(j) for j in robot.upper_joint_names]
     bad = [cfg.zmp_check_margin_m - samples.zmp_margin_m]
-    bad += list((np.abs(samples.tau[:, upper]) / lim.tau_max[upper] - 1.0).T)
+    bad += list((np.abs(samples.tau) / lim.tau_max - 1.0).T)
     bad += list((np.abs(samples.qd) / lim.qd_max - 1.0).T)
     out = []
     for r in bad:
@@ -549,7 +564,7 @@ def _static_leg_limit(robot, body: StandingBody, motion: Motion, pelvis, cert: d
         return ""
     return (
         f"holding the pose at t = {t[0]:.2f} s needs {ratio:.2f} x the static torque limit of {j} "
-        "(the legs' torques are checked, not constrained)"
+        "(no timing lowers a static torque)"
     )
 
 

@@ -106,17 +106,20 @@ def test_zmp_rows_derivatives_equal_finite_differences(g1):
             out.append(d)
         return out
 
-    E = len(solver.rows.zrows.b)
+    E, L = len(solver.rows.zrows.b), solver.rows.L
     zmp = slice(J, J + E + 1)  # the ZMP edge rows and the floor force row
+    legs_tau = slice(J + E + 1 + 2 * L, None)  # the leg torques (corner split included)
     for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
         scale = np.abs(b).max()
         assert np.abs(a - b).max() <= 1e-5 * scale
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
+        assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
     z1[:, J:] = 0.05 * rng.standard_normal((n, 3))  # the pelvis moving at 5 cm/s, 0.5 m/s^2
     z2[:, J:] = 0.5 * rng.standard_normal((n, 3))
     for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
         assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
+        assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
 
 
 def test_merit_gradient_equals_finite_differences(g1):
@@ -124,7 +127,7 @@ def test_merit_gradient_equals_finite_differences(g1):
     basis) at the initial guess, whose pelvis is at rest, along random directions."""
     solver, x = _solver(g1)
     rho = 1e3
-    g = solver.evaluate(x, [0] * 7, rho, False)[2]
+    g = solver.evaluate(x, [0] * (len(solver.rows.sizes) + 2), rho, False)[2]
     lam = [np.abs(gi) * 0 + 1.0 for gi in g]  # every row active
     _, _, _, grad, _ = solver.evaluate(x, lam, rho, True)
     rng = np.random.default_rng(1)
