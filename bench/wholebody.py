@@ -331,3 +331,34 @@ def legs_from_file(robot: Any, raw: dict) -> Any:
         raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
     )
     return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
+
+
+def timeline_legs(robot: Any, motion: Any, tl: Any) -> LegMotion | None:
+    """A whole-body motion's pelvis and legs at every step of a replay timeline (bench.replay.
+    timeline: step k plays the motion at t_start + (k - n_settle) dt; before and after, the plan
+    rests with the pelvis at standing, as its spline does), else None (an upper-body plan)."""
+    from bench.wholebodycheck import pelvis_spline
+
+    pelvis = pelvis_spline(motion)
+    if pelvis is None:
+        return None
+    times = motion.t_start + (np.arange(tl.steps) - tl.n_settle) * tl.dt
+    return planned_legs(robot, pelvis, times)
+
+
+def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion, rows: np.ndarray):
+    """bench.planzmp.PlanZmp of the commanded whole body at timeline steps `rows` (times [n] s):
+    the upper body's (tl.q, qd, qdd, robot.upper_joint_names order) with the pelvis and the legs
+    moving as `legs` (every step), free-flyer RNEA (bench.wholebodycheck's margin)."""
+    from bench.planzmp import PlanZmp, hull_margin
+    from bench.wholebodycheck import NO_SUPPORT_MARGIN_M
+
+    body = StandingBody(robot)
+    pel = (legs.offset[rows], legs.offset_d[rows], legs.offset_dd[rows])
+    ls = LegState(legs.q[rows], legs.qd[rows], legs.qdd[rows], None, None)
+    Q, V, A = body.states((tl.q[rows], tl.qd[rows], tl.qdd[rows]), pel, ls)
+    _, wrench = body.inverse_dynamics(Q, V, A)
+    zmp = body.zmp(wrench)
+    margin = hull_margin(np.nan_to_num(zmp), body.hull)
+    margin[~np.isfinite(zmp[:, 0])] = NO_SUPPORT_MARGIN_M
+    return PlanZmp(np.asarray(times, float), zmp, margin)

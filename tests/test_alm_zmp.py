@@ -15,7 +15,7 @@ from bench.planzmp import plan_zmp
 from bench.problem import Problem
 from bench.robots import load_robot
 from bench.wholebody import legs_from_file
-from bench.wholebodycheck import check_whole_body, plan_check
+from bench.wholebodycheck import check_whole_body, pelvis_spline, plan_check
 from methods import alm_zmp
 
 
@@ -242,3 +242,31 @@ def test_legs_keep_both_feet_still_by_pinocchio(name):
             Jb = foot.placement(np.r_[Q[k, :7], legs.q[k]][None], body.R).J[0]
             np.testing.assert_allclose(Jb[:, :6], Jp[:, :6], atol=1e-12)
             np.testing.assert_allclose(Jb[:, 6:], Jp[:, body.wb.legs_v[foot.idx_v - 6]], atol=1e-12)
+
+
+def test_the_replay_follows_a_whole_body_plan(g1, solved):
+    """held and wbc take the plan's pelvis and legs (bench.wholebody.timeline_legs), and the
+    replay's plan ZMP is the whole body's (the 1 kHz check's), not the upper body's alone."""
+    from bench.replay import replay, replay_model, timeline
+    from bench.wholebody import timeline_legs
+
+    _, res = solved
+    motion = res["alm_zmp"].motion
+    rm = replay_model(g1)
+    tl = timeline(g1, rm.layout.tracked_joints, motion, rm.dt, 1.0, 1.0, 0.6, 0.5, 0.3)
+    legs = timeline_legs(g1, motion, tl)
+    k = tl.n_settle + np.arange(0, tl.n_motion, 97)
+    np.testing.assert_allclose(legs.offset[k], _pelvis_at(motion, k, tl), atol=1e-12)
+    assert timeline_legs(g1, res["alm"].motion, tl) is None
+    chk, _ = check_whole_body(g1, motion, pelvis_spline(motion))
+    held = replay(g1, motion, controller="held").metrics
+    assert held["leg_control_is"].startswith("PD to the plan's legs")
+    assert chk.zmp_min_margin_m - 1e-9 <= held["plan_zmp_min_margin_m"] <= chk.zmp_min_margin_m + 0.005
+    assert replay(g1, res["alm"].motion, controller="held").metrics["plan_zmp_min_margin_m"] < -0.05
+    wbc = replay(g1, motion, controller="wbc").metrics
+    assert wbc["plan_zmp_min_margin_m"] == pytest.approx(held["plan_zmp_min_margin_m"])
+    assert not wbc["fell"] and wbc["wbc_com_shift_max_m"] == 0.0  # the plan's own centre of mass
+
+
+def _pelvis_at(motion, k, tl):
+    return pelvis_spline(motion)(motion.t_start + (k - tl.n_settle) * tl.dt)

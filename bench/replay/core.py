@@ -15,6 +15,7 @@ from bench.replay.scoring import ReplaySeries, score
 from bench.replay.simulate import run_controls, run_policy
 from bench.replay.timeline import timeline
 from bench.rnea import torques
+from bench.wholebody import timeline_legs
 
 if TYPE_CHECKING:
     from bench.motion import Motion
@@ -120,7 +121,8 @@ def replay(
     tau_ff = torques(upper, tl.q, tl.qd, tl.qdd)
     every = max(1, int(round(0.01 / dt)))  # the plan's ZMP and the balance: every 10 ms
     coarse = np.unique(np.r_[np.arange(0, T, every), T - 1])
-    cmd = ctl.prepare(controllers.ControlSetup(robot, rm, tl, tau_ff, coarse))
+    legs = timeline_legs(robot, motion, tl)  # a whole-body plan's pelvis and legs, else None
+    cmd = ctl.prepare(controllers.ControlSetup(robot, rm, tl, tau_ff, coarse, legs))
     qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
     qpos0[rm.tracked_qadr] = tl.q[0]
     s0 = rm.initial_state(qpos0, qvel0)
@@ -171,7 +173,7 @@ def _plan_zmp_figures(pz: Any, every_s: float) -> dict[str, Any]:
         "plan_zmp_outside_fraction": float(np.mean(pz.margin_m < 0.0)),
         "plan_zmp_is": (
             "rigid-body ZMP of the commanded motion (the upper body's, with the pelvis and legs at "
-            "standing, or moved by the balance) "
+            "standing, moved by the balance, or the whole-body plan's own) "
             f"(pinocchio RNEA, every {every_s * 1e3:g} ms of the scored window): < 0, the command itself "
             "asks the floor for a moment outside the soles"
         ),

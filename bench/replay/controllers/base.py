@@ -21,6 +21,9 @@ class ControlSetup(NamedTuple):
     timeline: Timeline  # the upper-body reference, tracked-joint order
     tau_ff: np.ndarray  # [T, J] the plan's torque (RNEA of the fixed-base upper-body model)
     coarse: np.ndarray  # step indices every 10 ms (and the last): where the plan's ZMP and the balance are computed
+    # bench.balance.LegMotion at every step: a whole-body plan's pelvis and legs (methods/alm_zmp.py,
+    # bench.wholebody.timeline_legs), which the controllers follow; None: an upper-body plan
+    legs: Any = None
 
     @property
     def scored(self) -> np.ndarray:

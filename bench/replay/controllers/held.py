@@ -12,6 +12,7 @@ import numpy as np
 from bench.footforce import CornerForces, pyramid_edges
 from bench.planzmp import WholeBody, plan_zmp
 from bench.replay.controllers.base import Command, ControlSetup, register
+from bench.wholebody import whole_body_plan_zmp
 
 if TYPE_CHECKING:
     from bench.balance import LegMotion
@@ -25,10 +26,16 @@ class Held:
         self.leg_feedforward = leg_feedforward
 
     def prepare(self, setup: ControlSetup) -> Command:
-        tl, scored = setup.timeline, setup.scored
-        pz = plan_zmp(setup.robot, scored * tl.dt, tl.q[scored], tl.qd[scored], tl.qdd[scored])
-        ctrl, held_ff = open_loop_controls(setup, None, self.leg_feedforward)
-        metrics = {"balance": "none", "leg_control_is": leg_control_is(None, held_ff is not None)}
+        """Legs held at standing, or, for a whole-body plan (setup.legs), PD to the plan's legs
+        plus their feed-forward, the pelvis free (it goes where the legs take it)."""
+        tl, scored, legs = setup.timeline, setup.scored, setup.legs
+        if legs is None:
+            pz = plan_zmp(setup.robot, scored * tl.dt, tl.q[scored], tl.qd[scored], tl.qdd[scored])
+        else:
+            pz = whole_body_plan_zmp(setup.robot, scored * tl.dt, tl, legs, scored)
+        ctrl, held_ff = open_loop_controls(setup, legs, self.leg_feedforward)
+        balance = None if legs is None else "plan"
+        metrics = {"balance": balance or "none", "leg_control_is": leg_control_is(balance, held_ff is not None)}
         return Command(ctrl, None, pz, metrics)
 
 
@@ -47,8 +54,11 @@ def open_loop_controls(
 
 
 def leg_control_is(balance: str | None, feed_forward: bool) -> str:
-    return ("PD to the standing posture" if balance is None else "PD to the cart-table legs (bench.balance)") + (
-        " + inverse-dynamics feed-forward (bench.replay.leg_feed_forward)" if feed_forward else ""
+    target = {None: "the standing posture", "plan": "the plan's legs (a whole-body plan)"}
+    return (
+        "PD to "
+        + target.get(balance, "the cart-table legs (bench.balance)")
+        + (" + inverse-dynamics feed-forward (bench.replay.leg_feed_forward)" if feed_forward else "")
     )
 
 

@@ -29,7 +29,8 @@ from bench.footforce import pyramid_edges
 from bench.planzmp import WholeBody, plan_zmp
 from bench.replay.controllers.base import Command, ControlSetup, register
 from bench.replay.controllers.wbc_qp import Gains, Polygon, TaskSpaceId
-from bench.replay.controllers.wbc_reference import com_reference
+from bench.replay.controllers.wbc_reference import com_reference, plan_com_reference
+from bench.wholebody import whole_body_plan_zmp
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,10 @@ class Wbc:
 
     def prepare(self, setup: ControlSetup) -> Command:
         tl, scored = setup.timeline, setup.scored
-        pz = plan_zmp(setup.robot, scored * tl.dt, tl.q[scored], tl.qd[scored], tl.qdd[scored])
+        if setup.legs is None:
+            pz = plan_zmp(setup.robot, scored * tl.dt, tl.q[scored], tl.qd[scored], tl.qdd[scored])
+        else:  # a whole-body plan (bench.wholebody): its own ZMP
+            pz = whole_body_plan_zmp(setup.robot, scored * tl.dt, tl, setup.legs, scored)
         policy = WbcPolicy(setup, self.config)
         metrics = {"state_estimation": "perfect: the simulated MuJoCo state", "control_rate_hz": policy.rate_hz}
         return Command(None, policy, pz, metrics)
@@ -107,6 +111,10 @@ class WbcPolicy:
             margin_m=config.reference_margin_m,
             max_shift_m=config.max_com_shift_m,
         )
+        self.plan_legs = None  # a whole-body plan: its own centre of mass, the leg posture task to its legs
+        if setup.legs is not None:
+            self.com = plan_com_reference(robot, coarse * tl.dt, tl.q[coarse], setup.legs, coarse)
+            self.plan_legs = setup.legs.q[:, [robot.leg_joint_names.index(names[i]) for i in held]]
         times = np.arange(tl.steps) * tl.dt
         self.com_ref = self.com.sample(times)
         self.feet_ref: list[pin.SE3] | None = None
@@ -159,7 +167,8 @@ class WbcPolicy:
         tl = self.tl
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
-        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, self.legs_ref)
+        legs_ref = self.legs_ref if self.plan_legs is None else self.plan_legs[k]
+        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, legs_ref)
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]

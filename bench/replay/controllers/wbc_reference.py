@@ -1,5 +1,8 @@
 """The whole-body controller's centre-of-mass reference, made in advance from the plan.
 
+(A whole-body plan, whose pelvis and legs move and whose ZMP is inside the soles already, gives
+its own centre of mass: `plan_com_reference`.)
+
 The plan moves the upper body with the pelvis and legs at standing; its centre of mass c_plan and
 its rigid-body ZMP p_plan follow (bench.planzmp). Where p_plan leaves the soles the reference
 moves the centre of mass so that the cart-table ZMP p = c - (z_c / g) c'' of the moved centre of
@@ -75,3 +78,20 @@ def com_reference(
     shift = max_shift_m * np.tanh(raw / max_shift_m)
     com[:, :2] += shift
     return ComReference(times, com, shift, offset)
+
+
+def plan_com_reference(robot: Any, times: np.ndarray, q_up: np.ndarray, legs: Any, rows: np.ndarray) -> ComReference:
+    """The reference of a whole-body plan (methods/alm_zmp.py: its ZMP already inside the soles):
+    the plan's own centre of mass, the upper body q_up [N, J] at `times` with the pelvis and the
+    legs where `legs` (bench.balance.LegMotion, every step) puts them at timeline steps `rows`;
+    no shift. Its ZMP offset from the plan's whole-body ZMP (bench.wholebody)."""
+    from bench.wholebody import LegState, StandingBody
+
+    times = np.asarray(times, float)
+    body = StandingBody(robot)
+    zero = np.zeros_like(q_up)
+    pel = (legs.offset[rows], 0 * legs.offset[rows], 0 * legs.offset[rows])
+    ls = LegState(legs.q[rows], 0 * legs.q[rows], 0 * legs.q[rows], None, None)
+    Q, _, _ = body.states((q_up, zero, zero), pel, ls)
+    com = np.stack([np.array(pin.centerOfMass(body.model, body.data, qk)) for qk in Q])
+    return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
