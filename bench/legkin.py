@@ -68,7 +68,7 @@ class BatchFoot:
         r = pf - q[:, :3]
         lwa[:, :3, 3:6] = -np.einsum("tij,jk->tik", _skew(r), base_R)
         lwa[:, 3:, 3:6] = base_R
-        lwa[:, :3, 6:] = np.cross(axes, pf[:, None, :] - origins).transpose(0, 2, 1)
+        lwa[:, :3, 6:] = _cross(axes, pf[:, None, :] - origins).transpose(0, 2, 1)
         lwa[:, 3:, 6:] = axes.transpose(0, 2, 1)
         Rt = Rf.transpose(0, 2, 1)
         J = np.concatenate([Rt @ lwa[:, :3], Rt @ lwa[:, 3:]], axis=1)
@@ -84,14 +84,24 @@ class BatchFoot:
         for i in range(n):  # w, alpha: the parent link's; acc: the joint origin's
             if i:
                 r = fk.origins[:, i] - fk.origins[:, i - 1]
-                acc = acc + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+                acc = acc + _cross(alpha, r) + _cross(w, _cross(w, r))
             wi = fk.axes[:, i] * qd[:, i : i + 1]
-            alpha = alpha + np.cross(w, wi)
+            alpha = alpha + _cross(w, wi)
             w = w + wi
         r = fk.p - fk.origins[:, -1]
-        acc = acc + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+        acc = acc + _cross(alpha, r) + _cross(w, _cross(w, r))
         Rt = fk.R.transpose(0, 2, 1)
         return np.concatenate([np.einsum("tij,tj->ti", Rt, acc), np.einsum("tij,tj->ti", Rt, alpha)], axis=1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross over the last axis (length 3), written out: np.cross's axis handling costs more
+    than the product on these small batches."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def _skew(r: np.ndarray) -> np.ndarray:

@@ -229,16 +229,13 @@ class StandingBody:
         [T, K E], found here unless given) the regularised NNLS is the least squares
         (A_S^T A_S + reg^2 I)^-1 A_S^T b, linear in b; the set is locally constant, so G is the
         leg torques' exact derivative by the base rows, and G at displaced legs (the same `free`)
-        their derivative by the geometry. (A_S^T (A_S A_S^T + reg^2 I)^-1, the same matrix: a 6 x 6
-        solve, well conditioned where A_S^T A_S + reg^2 I is not.)"""
+        their derivative by the geometry."""
         gen, leg_rows = self._corner_jacobians(legs)
         A, scale, reg, E = self._split_matrix(gen)
         if free is None:
             free = self._corner_weights(A, base * scale, reg) > 0.0
         T = len(free)
-        As = A * free[:, None, :]  # A_S: the free columns (push-through: A_S^T (A_S A_S^T + reg^2 I)^-1, 6 x 6)
-        M = As @ As.transpose(0, 2, 1) + reg**2 * np.eye(6)
-        X = np.linalg.solve(M, As).transpose(0, 2, 1) * scale[None, None, :]  # weights per base row [T, K E, 6]
+        X = _free_set_operator(A, reg, free) * scale[None, None, :]  # weights per base row [T, K E, 6]
         F = np.einsum("tkec,ei->tkic", X.reshape(T, -1, len(E), 6), E)  # corner forces per base row
         G = np.zeros((T, len(self.wb.legs_v), 6))
         for k, (i, Jk) in enumerate(leg_rows):
@@ -268,11 +265,13 @@ class StandingBody:
         return A, scale, reg, E
 
     def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
-        """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched)."""
-        AAt = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(6)
-        x = np.einsum("tdn,td->tn", A, np.linalg.solve(AAt, b[..., None])[..., 0])
-        for k in np.flatnonzero(x.min(axis=1) < 0.0):
-            x[k] = _nnls(A[k], b[k], reg)
+        """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched): the
+        least squares where every weight comes out positive; elsewhere the regularised NNLS,
+        found by a batched active set (`_active_set`), NNLS itself where that does not settle."""
+        x = _free_set_solution(A, b, reg, np.ones(A.shape[::2], bool))
+        neg = np.flatnonzero(x.min(axis=1) < 0.0)
+        if len(neg):
+            x[neg] = _active_set(A[neg], b[neg], reg, x[neg] > 0.0)
         return x
 
     def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
@@ -292,6 +291,50 @@ def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
     out = np.array(full, copy=True)
     out[rows] = part
     return out
+
+
+def _free_set_operator(A: np.ndarray, reg: float, free: np.ndarray) -> np.ndarray:
+    """X [T, n, 6] with X b = argmin |A x - b|^2 + reg^2 |x|^2, x = 0 off `free` [T, n]: the
+    stacked least squares [A_S; reg I] by QR (the free columns may leave A_S rank-deficient, where
+    the normal equations' squared condition number would cost digits)."""
+    n = A.shape[2]
+    M = np.concatenate([A * free[:, None, :], np.broadcast_to(reg * np.eye(n), (len(A), n, n))], axis=1)
+    Qm, Rm = np.linalg.qr(M)
+    return np.linalg.solve(Rm, Qm[:, :6, :].transpose(0, 2, 1))
+
+
+def _free_set_solution(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray) -> np.ndarray:
+    """argmin |A x - b|^2 + reg^2 |x|^2 with x = 0 off `free` [T, n] (all free: A^T (A A^T +
+    reg^2 I)^-1 b, A full rank; else `_free_set_operator`)."""
+    if free.all():
+        M = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(A.shape[1])
+        return np.einsum("tdn,td->tn", A, np.linalg.solve(M, b[..., None])[..., 0])
+    return np.einsum("tnd,td->tn", _free_set_operator(A, reg, free), b)
+
+
+def _active_set(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray, rounds: int = 12) -> np.ndarray:
+    """The regularised NNLS min |A x - b|^2 + reg^2 |x|^2, x >= 0, of many samples at once: the
+    free set's least squares, then drop the weights that come out negative and free those whose
+    gradient A^T (A x - b) + reg^2 x is negative, until the KKT conditions hold (the problem is
+    strictly convex: that point is NNLS's answer); scipy's NNLS for the samples left."""
+    x = np.zeros(free.shape)
+    todo = np.arange(len(b))
+    for _ in range(rounds):
+        xs = _free_set_solution(A[todo], b[todo], reg, free[todo])
+        r = np.einsum("tdn,tn->td", A[todo], xs) - b[todo]
+        g = np.einsum("tdn,td->tn", A[todo], r) + reg**2 * xs
+        tol = 1e-10 * (1.0 + np.abs(b[todo]).max(axis=1, keepdims=True))
+        bad_x, bad_g = free[todo] & (xs < 0.0), ~free[todo] & (g < -tol)
+        done = ~(bad_x.any(axis=1) | bad_g.any(axis=1))
+        x[todo[done]] = np.maximum(xs[done], 0.0)
+        keep = ~done
+        free[todo[keep]] = (free[todo[keep]] & ~bad_x[keep]) | bad_g[keep]
+        todo = todo[keep]
+        if not len(todo):
+            return x
+    for k in todo:
+        x[k] = _nnls(A[k], b[k], reg)
+    return x
 
 
 def _nnls(A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:

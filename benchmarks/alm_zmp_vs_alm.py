@@ -2,11 +2,13 @@
 upper-body fidelity and solve time (the figures of issue 15).
 
     python benchmarks/alm_zmp_vs_alm.py [--clips cmu_02_05,cmu_05_12] [--robots talos,g1] [--window 0:4] [--plot DIR]
+                                        [--replay held,wbc]
 
 Per clip x robot: alm's status, time and fidelity, its upper-body-only plan ZMP margin
 (bench.planzmp, pelvis and legs at standing); alm_zmp's status, time, fidelity, the whole-body
 check (bench.wholebodycheck: ZMP margin, every joint's torque / speed / position, legs included)
-and the ratios fidelity_zmp / fidelity_alm, time_zmp / time_alm. --window a:b cuts every clip to
+and the ratios fidelity_zmp / fidelity_alm, time_zmp / time_alm; whether alm_zmp's plan falls when
+replayed under each --replay controller (both follow the plan's pelvis and legs). --window a:b cuts every clip to
 [a, b] s (small runs on a shared machine). Solve times are CPU seconds (time.process_time).
 """
 
@@ -38,7 +40,19 @@ def run(problem, name):
     return r, time.process_time() - t, fidelity(problem, r.motion)
 
 
-def row(clip, robot, problem, plot_dir=None):
+def falls(robot, motion, controllers):
+    """ "fell@s" or "stands" per controller: the replay (bench.replay) of the plan, which follows
+    a whole-body plan's pelvis and legs."""
+    from bench.replay import replay
+
+    out = []
+    for c in controllers:
+        m = replay(robot, motion, controller=c).metrics
+        out.append(f"{c}: fell@{m['fall_time_s']:.2f}" if m["fell"] else f"{c}: stands")
+    return "; ".join(out)
+
+
+def row(clip, robot, problem, plot_dir=None, controllers=()):
     a, ta, fa = run(problem, "alm")
     t = np.linspace(a.motion.t_start, a.motion.t_end, int(a.motion.duration_s * 1000) + 1)
     s = a.motion.sample(t)
@@ -52,7 +66,8 @@ def row(clip, robot, problem, plot_dir=None):
         f"| {clip} | {robot.name} | {a.status} | {alm_zmp_margin * 1000:+.0f} | {ta:.1f} | {z.status} | "
         f"{c['zmp_min_margin_m'] * 1000:+.1f} | {c['max_torque_ratio']:.3f} | {c['max_velocity_ratio']:.3f} | "
         f"{c['max_position_violation_rad']:.1e} | {tz:.1f} | {fz.joint_rmse_rad / fa.joint_rmse_rad:.3f} | "
-        f"{fz.keypoint_rmse_m / fa.keypoint_rmse_m:.3f} | {tz / ta:.1f} | {z.message} |"
+        f"{fz.keypoint_rmse_m / fa.keypoint_rmse_m:.3f} | {tz / ta:.1f} | {falls(robot, z.motion, controllers)} | "
+        f"{z.message} |"
     )
 
 
@@ -94,15 +109,16 @@ def main() -> None:
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--window", default=None, help="a:b seconds of every clip")
     ap.add_argument("--plot", default=None, help="folder for one ZMP-over-time PNG per clip x robot")
+    ap.add_argument("--replay", default="held,wbc", help="controllers to replay alm_zmp's plan with ('' = none)")
     args = ap.parse_args()
     wanted = [c for c in args.clips.split(",") if c] or [""]
     found = find_clips(clip_search_path())
     clips = [p for w in wanted for p in found if p.name.startswith(w)]  # in the order asked
     print(
         "| clip | robot | alm | alm upper-only ZMP mm | alm s | alm_zmp | whole-body ZMP mm | torque | speed | "
-        "position rad | alm_zmp s | joint RMSE / alm | keypoint RMSE / alm | time / alm | message |"
+        "position rad | alm_zmp s | joint RMSE / alm | keypoint RMSE / alm | time / alm | alm_zmp replays | message |"
     )
-    print("|" + "---|" * 15)
+    print("|" + "---|" * 16)
     for path in clips:
         human = load_clip(path)
         if args.window:
@@ -110,7 +126,8 @@ def main() -> None:
             human = human.window(a, min(b, human.duration_s))
         for name in args.robots.split(","):
             robot = load_robot(name)
-            print(row(path.stem, robot, build_problem(human, robot), args.plot), flush=True)
+            ctl = [c for c in args.replay.split(",") if c]
+            print(row(path.stem, robot, build_problem(human, robot), args.plot, ctl), flush=True)
 
 
 if __name__ == "__main__":

@@ -270,7 +270,7 @@ class _Solver:
         pd, pdd = V[rows, :3] @ b.R.T, A[rows, :3] @ b.R.T
         q0 = legs.q[rows]
         base = b.legs(p, pd, pdd, q_init=q0, tol=1e-13)
-        eps, h = 1e-6, 0.1
+        eps, h, eps_g = 1e-6, 0.1, 1e-5
         n, L = len(rows), base.q.shape[1]
         out = [np.empty((n, L, 3)) for _ in range(4)]
         base_rows = tau[rows, :6]
@@ -281,12 +281,19 @@ class _Solver:
             lp = b.legs(p + eps * e, pd, pdd, q_init=base.q + eps * base.K[:, :, c], tol=1e-13)
             out[0][:, :, c] = (lp.qd - base.qd) / eps
             out[1][:, :, c] = (lp.qdd - base.qdd) / eps
-            Gc = b.leg_split(lp, base_rows, split.free).G
-            out[3][:, :, c] = np.einsum("tlc,tc->tl", Gc - split.G, base_rows) / eps
+            # the split's change: central, a wider step (the split is ill-conditioned where its free
+            # columns lose rank: its values carry ~1e-9 N m of rounding)
+            gp, gm = (
+                b.leg_split(
+                    b.legs(p + s * e, pd, pdd, q_init=base.q + s * base.K[:, :, c], tol=1e-13), base_rows, split.free
+                ).G
+                for s in (eps_g, -eps_g)
+            )
+            out[3][:, :, c] = np.einsum("tlc,tc->tl", gp - gm, base_rows) / (2 * eps_g)
             dv = h * base.K[:, :, c]  # the same positions: only the speeds (and Jdot v) change
             up, dn = b.qdd_from_drift(base, base.qd + dv, pdd), b.qdd_from_drift(base, base.qd - dv, pdd)
             out[2][:, :, c] = (up - dn) / (2 * h)
-        self.stats["leg_ik"] += 4 * n
+        self.stats["leg_ik"] += 10 * n
         return out[0], out[1], out[2], split.G, out[3]
 
     def h_at(self, z0, z1, z2, q_init=None):
