@@ -304,12 +304,16 @@ def _free_set_operator(A: np.ndarray, reg: float, free: np.ndarray) -> np.ndarra
 
 
 def _free_set_solution(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray) -> np.ndarray:
-    """argmin |A x - b|^2 + reg^2 |x|^2 with x = 0 off `free` [T, n] (all free: A^T (A A^T +
-    reg^2 I)^-1 b, A full rank; else `_free_set_operator`)."""
-    if free.all():
-        M = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(A.shape[1])
-        return np.einsum("tdn,td->tn", A, np.linalg.solve(M, b[..., None])[..., 0])
-    return np.einsum("tnd,td->tn", _free_set_operator(A, reg, free), b)
+    """argmin |A x - b|^2 + reg^2 |x|^2 with x = 0 off `free` [T, n]: A_S^T (A_S A_S^T + reg^2 I)^-1 b
+    (6 x 6 solves), or, where the free columns leave A_S (nearly) rank-deficient and those would
+    lose digits to its squared condition number, `_free_set_operator`'s QR."""
+    As = A * free[:, None, :]
+    M = As @ As.transpose(0, 2, 1) + reg**2 * np.eye(A.shape[1])
+    x = np.einsum("tdn,td->tn", As, np.linalg.solve(M, b[..., None])[..., 0])
+    weak = np.flatnonzero(np.linalg.eigvalsh(M)[:, 0] < 1e3 * reg**2)
+    if len(weak):
+        x[weak] = np.einsum("tnd,td->tn", _free_set_operator(A[weak], reg, free[weak]), b[weak])
+    return x
 
 
 def _active_set(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray, rounds: int = 12) -> np.ndarray:
