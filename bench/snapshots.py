@@ -18,9 +18,7 @@ WIDTH, HEIGHT = 320, 400
 
 
 def render(run_dir: Path, clip: str, robot_name: str, out_png: Path) -> Path:
-    from bench.replay import replay_model
-    from bench.results import read_table, write_atomic
-    from bench.robots import load_robot
+    from bench.results import read_table
 
     table = read_table(run_dir)
     part = table[(table["clip"].astype(str) == clip) & (table["robot"].astype(str) == robot_name)]
@@ -33,11 +31,21 @@ def render(run_dir: Path, clip: str, robot_name: str, out_png: Path) -> Path:
                     runs.append((str(r["method"]), f["snap_times"].copy(), f["snap_qpos"].copy()))
     if not runs:
         raise RuntimeError(f"no snapshot states for {clip} on {robot_name}")
+    return render_strip(robot_name, runs, f"Replay snapshots, {clip} on {robot_name} (MuJoCo)", out_png)
+
+
+def render_strip(robot_name: str, runs: list, title: str, out_png: Path) -> Path:
+    """One row of images per (label, times [n], qpos [n, nq]) in `runs`: the robot's replay model
+    posed at each MuJoCo state, a camera following the pelvis."""
     # dm_control's Physics + MovableCamera: it picks the GL backend from MUJOCO_GL and owns the
     # rendering context (wrapping the mujoco.MjModel is needed with mujoco 4: from_model on the raw
     # binding fails with "'MjData' object has no attribute '_data'").
     from dm_control import mujoco as dm_mujoco
     from dm_control.mujoco import wrapper
+
+    from bench.replay import replay_model
+    from bench.results import write_atomic
+    from bench.robots import load_robot
 
     physics = dm_mujoco.Physics.from_model(wrapper.MjModel(replay_model(load_robot(robot_name)).model))
     camera = dm_mujoco.MovableCamera(physics, HEIGHT, WIDTH)
@@ -71,7 +79,7 @@ def render(run_dir: Path, clip: str, robot_name: str, out_png: Path) -> Path:
                 ax.imshow(row[j])
                 ax.set_title(f"{times[j]:.1f} s", fontsize=7)
         axes[i][0].text(-0.05, 0.5, method, transform=axes[i][0].transAxes, rotation=90, va="center", ha="right")
-    fig.suptitle(f"Replay snapshots, {clip} on {robot_name} (MuJoCo)", fontsize=9)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     import io
 
