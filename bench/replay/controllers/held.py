@@ -1,6 +1,9 @@
 """`held`: the legs held at the standing posture by PD plus the inverse-dynamics feed-forward that
 keeps them there while the upper body moves; the upper body PD (the robot's gains) plus the plan's
 RNEA torque. Open loop: every control is computed in advance and run by mujoco.rollout.
+A whole-body plan (ControlSetup.legs: methods/alm_zmp.py's pelvis and legs) is followed instead:
+the legs PD to the plan's legs plus the inverse-dynamics torque of the plan's whole body, the
+pelvis free (it goes where the legs take it).
 """
 
 from __future__ import annotations
