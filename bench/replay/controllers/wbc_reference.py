@@ -80,18 +80,26 @@ def com_reference(
     return ComReference(times, com, shift, offset)
 
 
-def plan_com_reference(robot: Any, times: np.ndarray, q_up: np.ndarray, legs: Any, rows: np.ndarray) -> ComReference:
+def plan_com_reference(robot: Any, times: np.ndarray, tl: Any, legs: Any, rows: np.ndarray) -> ComReference:
     """The reference of a whole-body plan (methods/alm_zmp.py: its ZMP already inside the soles):
-    the plan's own centre of mass, the upper body q_up [N, J] at `times` with the pelvis and the
-    legs where `legs` (bench.balance.LegMotion, every step) puts them at timeline steps `rows`;
-    no shift. Its ZMP offset from the plan's whole-body ZMP (bench.wholebody)."""
-    from bench.wholebody import LegState, StandingBody
+    the plan's own centre of mass at timeline steps `rows` (times [N] s), the upper body as the
+    timeline `tl` plays it, the pelvis and the legs where `legs` (bench.balance.LegMotion, every
+    step) puts them; no shift. The ZMP offset: the plan's whole-body ZMP (bench.wholebody) minus
+    the cart-table ZMP of that centre of mass."""
+    from bench.wholebody import LegState, StandingBody, whole_body_plan_zmp
 
     times = np.asarray(times, float)
     body = StandingBody(robot)
+    q_up = tl.q[rows]
     zero = np.zeros_like(q_up)
     pel = (legs.offset[rows], 0 * legs.offset[rows], 0 * legs.offset[rows])
     ls = LegState(legs.q[rows], 0 * legs.q[rows], 0 * legs.q[rows], None, None)
     Q, _, _ = body.states((q_up, zero, zero), pel, ls)
     com = np.stack([np.array(pin.centerOfMass(body.model, body.data, qk)) for qk in Q])
-    return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
+    if len(times) < 4:
+        return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
+    zmp = whole_body_plan_zmp(robot, times, tl, legs, rows).zmp_xy
+    gravity = float(np.linalg.norm(body.model.gravity.linear))
+    cdd = make_interp_spline(times, com, k=3, bc_type="clamped").derivative(2)(times)
+    offset = np.nan_to_num(zmp - (com[:, :2] - body.com_height / gravity * cdd[:, :2]))
+    return ComReference(times, com, np.zeros((len(times), 2)), offset)
