@@ -176,6 +176,10 @@ def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
     pc = plan_check(g1, loaded, 1000.0)  # the check never runs below 1 kHz
     assert pc is not None and pc.max_torque_ratio <= 1.005 and pc.worst_torque_joint in g1.joint_names
     assert plan_check(g1, res["alm"].motion) is None  # an upper-body plan: bench.plancheck's job
+    from bench.importers import load_motion_file  # the check and replay commands' reader keeps them too
+
+    imported = load_motion_file(path, robot="g1").motion
+    np.testing.assert_array_equal(pelvis_spline(imported).c, pelvis_spline(motion).c)
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])

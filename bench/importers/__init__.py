@@ -241,7 +241,17 @@ def _select_spline(motion: Motion, robot: Any, mapping: Mapping) -> Motion:
         method=motion.method,
         clip=motion.clip,
         meta=motion.meta,
+        extras=_whole_body_extras(motion, robot),
     )
+
+
+def _whole_body_extras(motion: Motion, robot: Any) -> dict:
+    """A whole-body plan's arrays (pelvis spline, legs: methods/alm_zmp.py) when its legs are this
+    robot's, so that the check and the replay see the plan's pelvis and legs; else none."""
+    legs = motion.extras.get("leg_joint_names")
+    if legs is None or tuple(str(n) for n in legs) != tuple(robot.leg_joint_names):
+        return {}
+    return dict(motion.extras)
 
 
 def match_external(folder: str | Path, clip_id: str | Path, robot: str | None = None) -> Path | None:
