@@ -113,7 +113,9 @@ class WbcPolicy:
         )
         self.plan_legs = None  # a whole-body plan: its own centre of mass, the leg posture task to its legs
         if setup.legs is not None:
-            self.com = plan_com_reference(robot, coarse * tl.dt, tl, setup.legs, coarse)
+            self.com = plan_com_reference(
+                robot, coarse * tl.dt, tl, setup.legs, coarse, config.reference_margin_m, config.max_com_shift_m
+            )
             self.plan_legs = setup.legs.q[:, [robot.leg_joint_names.index(names[i]) for i in held]]
         times = np.arange(tl.steps) * tl.dt
         self.com_ref = self.com.sample(times)

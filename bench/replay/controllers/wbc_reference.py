@@ -80,12 +80,22 @@ def com_reference(
     return ComReference(times, com, shift, offset)
 
 
-def plan_com_reference(robot: Any, times: np.ndarray, tl: Any, legs: Any, rows: np.ndarray) -> ComReference:
-    """The reference of a whole-body plan (methods/alm_zmp.py: its ZMP already inside the soles):
-    the plan's own centre of mass at timeline steps `rows` (times [N] s), the upper body as the
-    timeline `tl` plays it, the pelvis and the legs where `legs` (bench.balance.LegMotion, every
-    step) puts them; no shift. The ZMP offset: the plan's whole-body ZMP (bench.wholebody) minus
-    the cart-table ZMP of that centre of mass."""
+def plan_com_reference(
+    robot: Any,
+    times: np.ndarray,
+    tl: Any,
+    legs: Any,
+    rows: np.ndarray,
+    margin_m: float = 0.02,
+    max_shift_m: float = 0.08,
+    max_zmp_step_m: float = 0.3,
+) -> ComReference:
+    """The reference of a whole-body plan (methods/alm_zmp.py): the plan's own centre of mass at
+    timeline steps `rows` (times [N] s, evenly spaced), the upper body as the timeline `tl` plays
+    it, the pelvis and the legs where `legs` (bench.balance.LegMotion, every step) puts them, moved
+    as `com_reference` moves an upper-body plan's where the plan's whole-body ZMP (bench.wholebody)
+    comes closer than `margin_m` to the soles' edge (the plan keeps 10 mm; the controller's
+    reference asks for its own margin)."""
     from bench.wholebody import LegState, StandingBody, whole_body_plan_zmp
 
     times = np.asarray(times, float)
@@ -99,7 +109,20 @@ def plan_com_reference(robot: Any, times: np.ndarray, tl: Any, legs: Any, rows: 
     if len(times) < 4:
         return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
     zmp = whole_body_plan_zmp(robot, times, tl, legs, rows).zmp_xy
-    gravity = float(np.linalg.norm(body.model.gravity.linear))
+    return _corrected(com, zmp, times, body.hull, body.com_height, body.model, margin_m, max_shift_m, max_zmp_step_m)
+
+
+def _corrected(com, zmp, times, hull, height, model, margin_m, max_shift_m, max_zmp_step_m) -> ComReference:
+    """The centre of mass com [N, 3] moved so that the plan's ZMP zmp [N, 2] comes `margin_m`
+    inside the soles' hull (com_reference's correction)."""
+    gravity = float(np.linalg.norm(model.gravity.linear))
     cdd = make_interp_spline(times, com, k=3, bc_type="clamped").derivative(2)(times)
-    offset = np.nan_to_num(zmp - (com[:, :2] - body.com_height / gravity * cdd[:, :2]))
-    return ComReference(times, com, np.zeros((len(times), 2)), offset)
+    offset = np.nan_to_num(zmp - (com[:, :2] - height / gravity * cdd[:, :2]))
+    dp = np.nan_to_num(zmp_target(zmp, hull, margin_m) - zmp)
+    norm = np.linalg.norm(dp, axis=1, keepdims=True)
+    dp *= np.minimum(1.0, max_zmp_step_m / np.maximum(norm, 1e-12))
+    raw = cart_table_correction(dp, float(times[1] - times[0]), height, gravity)
+    shift = max_shift_m * np.tanh(raw / max_shift_m)
+    com = com.copy()
+    com[:, :2] += shift
+    return ComReference(times, com, shift, offset)
