@@ -59,8 +59,11 @@ def row(clip, robot, problem, plot_dir=None, controllers=()):
     alm_pz = plan_zmp(robot, t, s.q, s.qd, s.qdd)
     alm_zmp_margin = alm_pz.min_margin_m
     z, tz, fz = run(problem, "alm_zmp")
-    c = z.log["certification"]
-    if plot_dir is not None:
+    nan = float("nan")  # an infeasible rest posture returns before any certification
+    c = z.log.get("certification") or dict.fromkeys(
+        ("zmp_min_margin_m", "max_torque_ratio", "max_velocity_ratio", "max_position_violation_rad"), nan
+    )
+    if plot_dir is not None and "certification" in z.log:
         plot(Path(plot_dir) / f"{clip}_{robot.name}_zmp.png", robot, alm_pz, z.motion, f"{clip} on {robot.name}")
     return (
         f"| {clip} | {robot.name} | {a.status} | {alm_zmp_margin * 1000:+.0f} | {ta:.1f} | {z.status} | "
