@@ -29,7 +29,7 @@ from bench.footforce import pyramid_edges
 from bench.planzmp import WholeBody, plan_zmp
 from bench.replay.controllers.base import Command, ControlSetup, register
 from bench.replay.controllers.wbc_qp import Gains, Polygon, TaskSpaceId
-from bench.replay.controllers.wbc_reference import com_reference, plan_com_reference
+from bench.replay.controllers.wbc_reference import com_reference
 from bench.wholebody import whole_body_plan_zmp
 
 
@@ -111,11 +111,8 @@ class WbcPolicy:
             margin_m=config.reference_margin_m,
             max_shift_m=config.max_com_shift_m,
         )
-        self.plan_legs = None  # a whole-body plan: its own centre of mass, the leg posture task to its legs
+        self.plan_legs = None  # a whole-body plan: the leg posture task follows its legs
         if setup.legs is not None:
-            self.com = plan_com_reference(
-                robot, coarse * tl.dt, tl, setup.legs, coarse, config.reference_margin_m, config.max_com_shift_m
-            )
             self.plan_legs = setup.legs.q[:, [robot.leg_joint_names.index(names[i]) for i in held]]
         times = np.arange(tl.steps) * tl.dt
         self.com_ref = self.com.sample(times)

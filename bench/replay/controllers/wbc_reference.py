@@ -1,7 +1,8 @@
 """The whole-body controller's centre-of-mass reference, made in advance from the plan.
 
-(A whole-body plan, whose pelvis and legs move and whose ZMP is inside the soles already, gives
-its own centre of mass: `plan_com_reference`.)
+A whole-body plan (methods/alm_zmp.py) gets the same reference, from its upper body: measured on
+cmu_02_06 [0:4 s], its own centre of mass (pelvis and legs moved) as the reference tipped Talos and
+G1 under wbc where this one, with the leg posture task following the plan's legs, kept both up.
 
 The plan moves the upper body with the pelvis and legs at standing; its centre of mass c_plan and
 its rigid-body ZMP p_plan follow (bench.planzmp). Where p_plan leaves the soles the reference
@@ -76,53 +77,5 @@ def com_reference(
     dp *= np.minimum(1.0, max_zmp_step_m / np.maximum(norm, 1e-12))
     raw = cart_table_correction(dp, float(times[1] - times[0]), height, gravity)
     shift = max_shift_m * np.tanh(raw / max_shift_m)
-    com[:, :2] += shift
-    return ComReference(times, com, shift, offset)
-
-
-def plan_com_reference(
-    robot: Any,
-    times: np.ndarray,
-    tl: Any,
-    legs: Any,
-    rows: np.ndarray,
-    margin_m: float = 0.02,
-    max_shift_m: float = 0.08,
-    max_zmp_step_m: float = 0.3,
-) -> ComReference:
-    """The reference of a whole-body plan (methods/alm_zmp.py): the plan's own centre of mass at
-    timeline steps `rows` (times [N] s, evenly spaced), the upper body as the timeline `tl` plays
-    it, the pelvis and the legs where `legs` (bench.balance.LegMotion, every step) puts them, moved
-    as `com_reference` moves an upper-body plan's where the plan's whole-body ZMP (bench.wholebody)
-    comes closer than `margin_m` to the soles' edge (the plan keeps 10 mm; the controller's
-    reference asks for its own margin)."""
-    from bench.wholebody import LegState, StandingBody, whole_body_plan_zmp
-
-    times = np.asarray(times, float)
-    body = StandingBody(robot)
-    q_up = tl.q[rows]
-    zero = np.zeros_like(q_up)
-    pel = (legs.offset[rows], 0 * legs.offset[rows], 0 * legs.offset[rows])
-    ls = LegState(legs.q[rows], 0 * legs.q[rows], 0 * legs.q[rows], None, None)
-    Q, _, _ = body.states((q_up, zero, zero), pel, ls)
-    com = np.stack([np.array(pin.centerOfMass(body.model, body.data, qk)) for qk in Q])
-    if len(times) < 4:
-        return ComReference(times, com, np.zeros((len(times), 2)), np.zeros((len(times), 2)))
-    zmp = whole_body_plan_zmp(robot, times, tl, legs, rows).zmp_xy
-    return _corrected(com, zmp, times, body.hull, body.com_height, body.model, margin_m, max_shift_m, max_zmp_step_m)
-
-
-def _corrected(com, zmp, times, hull, height, model, margin_m, max_shift_m, max_zmp_step_m) -> ComReference:
-    """The centre of mass com [N, 3] moved so that the plan's ZMP zmp [N, 2] comes `margin_m`
-    inside the soles' hull (com_reference's correction)."""
-    gravity = float(np.linalg.norm(model.gravity.linear))
-    cdd = make_interp_spline(times, com, k=3, bc_type="clamped").derivative(2)(times)
-    offset = np.nan_to_num(zmp - (com[:, :2] - height / gravity * cdd[:, :2]))
-    dp = np.nan_to_num(zmp_target(zmp, hull, margin_m) - zmp)
-    norm = np.linalg.norm(dp, axis=1, keepdims=True)
-    dp *= np.minimum(1.0, max_zmp_step_m / np.maximum(norm, 1e-12))
-    raw = cart_table_correction(dp, float(times[1] - times[0]), height, gravity)
-    shift = max_shift_m * np.tanh(raw / max_shift_m)
-    com = com.copy()
     com[:, :2] += shift
     return ComReference(times, com, shift, offset)
