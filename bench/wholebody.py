@@ -42,6 +42,11 @@ class LegState(NamedTuple):
     feet: tuple = ()  # bench.legkin.FootKinematics of each foot at q
 
 
+class LegSplit(NamedTuple):
+    G: np.ndarray  # [T, L, 6] leg torques = tau_legs - G base rows (the floor's push at the corners)
+    free: np.ndarray  # [T, K E] the split's positive pyramid-edge weights (its active set)
+
+
 class ZmpRows(NamedTuple):
     """Edges a_e . z <= b_e of the support polygon shrunk by a margin: a [E, 2] unit outward
     normals, b [E] offsets (world, metres)."""
@@ -211,9 +216,35 @@ class StandingBody:
         (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
         where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
         `legs` kept (the feet fixed: their rotations are the standing ones)."""
-        wb = self.wb
+        gen, leg_rows = self._corner_jacobians(legs)
+        fk = self._corner_forces(gen, tau[:, :6])
+        out = tau[:, self.wb.legs_v].copy()
+        for k, (i, Jk) in enumerate(leg_rows):
+            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
+        return out
+
+    def leg_split(self, legs: LegState, base: np.ndarray, free: np.ndarray | None = None) -> LegSplit:
+        """The linear map G [T, L, 6] with leg_torques = tau_legs - G base for the base rows `base`
+        [T, 6] at these legs: on the set of pyramid-edge weights the split leaves positive (`free`
+        [T, K E], found here unless given) the regularised NNLS is the least squares
+        (A_S^T A_S + reg^2 I)^-1 A_S^T b, linear in b; the set is locally constant, so G is the
+        leg torques' exact derivative by the base rows, and G at displaced legs (the same `free`)
+        their derivative by the geometry."""
+        gen, leg_rows = self._corner_jacobians(legs)
+        A, scale, reg, E = self._split_matrix(gen)
+        if free is None:
+            free = self._corner_weights(A, base * scale, reg) > 0.0
+        T = len(free)
+        X = _free_set_operator(A, reg, free) * scale[None, None, :]  # weights per base row [T, K E, 6]
+        F = np.einsum("tkec,ei->tkic", X.reshape(T, -1, len(E), 6), E)  # corner forces per base row
+        G = np.zeros((T, len(self.wb.legs_v), 6))
+        for k, (i, Jk) in enumerate(leg_rows):
+            G[:, self.foot_cols[i]] += np.einsum("til,tic->tlc", Jk, F[:, k])
+        return LegSplit(G, free)
+
+    def _corner_jacobians(self, legs: LegState) -> tuple[np.ndarray, list]:
+        """The corners' base columns [T, K, 3, 6] and, per corner, (foot, leg columns [T, 3, 6])."""
         Jb, Jl = legs.foot_jacobians
-        T = len(tau)
         gen, leg_rows = [], []
         for i, (foot, cs) in enumerate(zip(self.targets, self.corners, strict=True)):
             Rf = foot.rotation
@@ -223,26 +254,31 @@ class StandingBody:
                 S = pin.skew(Rf @ c)
                 gen.append(lin_b - S @ ang_b)
                 leg_rows.append((i, lin_l - S @ ang_l))
-        gen = np.stack(gen, axis=1)  # [T, K, 3, 6]
-        fk = self._corner_forces(gen, tau[:, :6])
-        out = tau[:, wb.legs_v].copy()
-        for k, (i, Jk) in enumerate(leg_rows):
-            out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
-        del T
-        return out
+        return np.stack(gen, axis=1), leg_rows
 
-    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+    def _split_matrix(self, gen: np.ndarray):
+        """bench.footforce.CornerForces' scaled A [T, 6, K E], scale [6], reg and edges."""
         probe = CornerForces(gen[0], self.edges)
         E, reg, scale = probe.edges, probe.reg, probe.scale
         T, K = gen.shape[:2]
         A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
-        b = wrench * scale
-        AAt = A @ A.transpose(0, 2, 1) + reg**2 * np.eye(6)
-        x = np.einsum("tdn,td->tn", A, np.linalg.solve(AAt, b[..., None])[..., 0])
-        for k in np.flatnonzero(x.min(axis=1) < 0.0):
-            x[k] = _nnls(A[k], b[k], reg)
-        return np.einsum("tke,ei->tki", x.reshape(T, K, len(E)), E)
+        return A, scale, reg, E
+
+    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+        """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched): the
+        least squares where every weight comes out positive; elsewhere the regularised NNLS,
+        found by a batched active set (`_active_set`), NNLS itself where that does not settle."""
+        x = _free_set_solution(A, b, reg, np.ones(A.shape[::2], bool))
+        neg = np.flatnonzero(x.min(axis=1) < 0.0)
+        if len(neg):
+            x[neg] = _active_set(A[neg], b[neg], reg, x[neg] > 0.0)
+        return x
+
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+        A, scale, reg, E = self._split_matrix(gen)
+        x = self._corner_weights(A, wrench * scale, reg)
+        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E)
 
     def zmp(self, wrench: np.ndarray) -> np.ndarray:
         """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""
@@ -255,6 +291,54 @@ def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
     out = np.array(full, copy=True)
     out[rows] = part
     return out
+
+
+def _free_set_operator(A: np.ndarray, reg: float, free: np.ndarray) -> np.ndarray:
+    """X [T, n, 6] with X b = argmin |A x - b|^2 + reg^2 |x|^2, x = 0 off `free` [T, n]: the
+    stacked least squares [A_S; reg I] by QR (the free columns may leave A_S rank-deficient, where
+    the normal equations' squared condition number would cost digits)."""
+    n = A.shape[2]
+    M = np.concatenate([A * free[:, None, :], np.broadcast_to(reg * np.eye(n), (len(A), n, n))], axis=1)
+    Qm, Rm = np.linalg.qr(M)
+    return np.linalg.solve(Rm, Qm[:, :6, :].transpose(0, 2, 1))
+
+
+def _free_set_solution(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray) -> np.ndarray:
+    """argmin |A x - b|^2 + reg^2 |x|^2 with x = 0 off `free` [T, n]: A_S^T (A_S A_S^T + reg^2 I)^-1 b
+    (6 x 6 solves), or, where the free columns leave A_S (nearly) rank-deficient and those would
+    lose digits to its squared condition number, `_free_set_operator`'s QR."""
+    As = A * free[:, None, :]
+    M = As @ As.transpose(0, 2, 1) + reg**2 * np.eye(A.shape[1])
+    x = np.einsum("tdn,td->tn", As, np.linalg.solve(M, b[..., None])[..., 0])
+    weak = np.flatnonzero(np.linalg.eigvalsh(M)[:, 0] < 1e3 * reg**2)
+    if len(weak):
+        x[weak] = np.einsum("tnd,td->tn", _free_set_operator(A[weak], reg, free[weak]), b[weak])
+    return x
+
+
+def _active_set(A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray, rounds: int = 12) -> np.ndarray:
+    """The regularised NNLS min |A x - b|^2 + reg^2 |x|^2, x >= 0, of many samples at once: the
+    free set's least squares, then drop the weights that come out negative and free those whose
+    gradient A^T (A x - b) + reg^2 x is negative, until the KKT conditions hold (the problem is
+    strictly convex: that point is NNLS's answer); scipy's NNLS for the samples left."""
+    x = np.zeros(free.shape)
+    todo = np.arange(len(b))
+    for _ in range(rounds):
+        xs = _free_set_solution(A[todo], b[todo], reg, free[todo])
+        r = np.einsum("tdn,tn->td", A[todo], xs) - b[todo]
+        g = np.einsum("tdn,td->tn", A[todo], r) + reg**2 * xs
+        tol = 1e-10 * (1.0 + np.abs(b[todo]).max(axis=1, keepdims=True))
+        bad_x, bad_g = free[todo] & (xs < 0.0), ~free[todo] & (g < -tol)
+        done = ~(bad_x.any(axis=1) | bad_g.any(axis=1))
+        x[todo[done]] = np.maximum(xs[done], 0.0)
+        keep = ~done
+        free[todo[keep]] = (free[todo[keep]] & ~bad_x[keep]) | bad_g[keep]
+        todo = todo[keep]
+        if not len(todo):
+            return x
+    for k in todo:
+        x[k] = _nnls(A[k], b[k], reg)
+    return x
 
 
 def _nnls(A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
@@ -294,3 +378,34 @@ def legs_from_file(robot: Any, raw: dict) -> Any:
         raw["pelvis_spline_knots"], raw["pelvis_spline_coefs"], int(raw["spline_degree"]), extrapolate=False
     )
     return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
+
+
+def timeline_legs(robot: Any, motion: Any, tl: Any) -> LegMotion | None:
+    """A whole-body motion's pelvis and legs at every step of a replay timeline (bench.replay.
+    timeline: step k plays the motion at t_start + (k - n_settle) dt; before and after, the plan
+    rests with the pelvis at standing, as its spline does), else None (an upper-body plan)."""
+    from bench.wholebodycheck import pelvis_spline
+
+    pelvis = pelvis_spline(motion)
+    if pelvis is None:
+        return None
+    times = motion.t_start + (np.arange(tl.steps) - tl.n_settle) * tl.dt
+    return planned_legs(robot, pelvis, times)
+
+
+def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion, rows: np.ndarray):
+    """bench.planzmp.PlanZmp of the commanded whole body at timeline steps `rows` (times [n] s):
+    the upper body's (tl.q, qd, qdd, robot.upper_joint_names order) with the pelvis and the legs
+    moving as `legs` (every step), free-flyer RNEA (bench.wholebodycheck's margin)."""
+    from bench.planzmp import PlanZmp, hull_margin
+    from bench.wholebodycheck import NO_SUPPORT_MARGIN_M
+
+    body = StandingBody(robot)
+    pel = (legs.offset[rows], legs.offset_d[rows], legs.offset_dd[rows])
+    ls = LegState(legs.q[rows], legs.qd[rows], legs.qdd[rows], None, None)
+    Q, V, A = body.states((tl.q[rows], tl.qd[rows], tl.qdd[rows]), pel, ls)
+    _, wrench = body.inverse_dynamics(Q, V, A)
+    zmp = body.zmp(wrench)
+    margin = hull_margin(np.nan_to_num(zmp), body.hull)
+    margin[~np.isfinite(zmp[:, 0])] = NO_SUPPORT_MARGIN_M
+    return PlanZmp(np.asarray(times, float), zmp, margin)

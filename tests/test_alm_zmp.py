@@ -15,7 +15,7 @@ from bench.planzmp import plan_zmp
 from bench.problem import Problem
 from bench.robots import load_robot
 from bench.wholebody import legs_from_file
-from bench.wholebodycheck import check_whole_body, plan_check
+from bench.wholebodycheck import check_whole_body, pelvis_spline, plan_check
 from methods import alm_zmp
 
 
@@ -106,17 +106,20 @@ def test_zmp_rows_derivatives_equal_finite_differences(g1):
             out.append(d)
         return out
 
-    E = len(solver.rows.zrows.b)
+    E, L = len(solver.rows.zrows.b), solver.rows.L
     zmp = slice(J, J + E + 1)  # the ZMP edge rows and the floor force row
+    legs_tau = slice(J + E + 1 + 2 * L, None)  # the leg torques (corner split included)
     for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
         scale = np.abs(b).max()
         assert np.abs(a - b).max() <= 1e-5 * scale
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
+        assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
     z1[:, J:] = 0.05 * rng.standard_normal((n, 3))  # the pelvis moving at 5 cm/s, 0.5 m/s^2
     z2[:, J:] = 0.5 * rng.standard_normal((n, 3))
     for a, b in zip(analytic(z0, z1, z2), numeric(z0, z1, z2), strict=True):
         assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
+        assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
 
 
 def test_merit_gradient_equals_finite_differences(g1):
@@ -124,7 +127,7 @@ def test_merit_gradient_equals_finite_differences(g1):
     basis) at the initial guess, whose pelvis is at rest, along random directions."""
     solver, x = _solver(g1)
     rho = 1e3
-    g = solver.evaluate(x, [0] * 7, rho, False)[2]
+    g = solver.evaluate(x, [0] * (len(solver.rows.sizes) + 2), rho, False)[2]
     lam = [np.abs(gi) * 0 + 1.0 for gi in g]  # every row active
     _, _, _, grad, _ = solver.evaluate(x, lam, rho, True)
     rng = np.random.default_rng(1)
@@ -173,6 +176,10 @@ def test_motion_file_holds_the_legs_and_the_pelvis(g1, solved, tmp_path):
     pc = plan_check(g1, loaded, 1000.0)  # the check never runs below 1 kHz
     assert pc is not None and pc.max_torque_ratio <= 1.005 and pc.worst_torque_joint in g1.joint_names
     assert plan_check(g1, res["alm"].motion) is None  # an upper-body plan: bench.plancheck's job
+    from bench.importers import load_motion_file  # the check and replay commands' reader keeps them too
+
+    imported = load_motion_file(path, robot="g1").motion
+    np.testing.assert_array_equal(pelvis_spline(imported).c, pelvis_spline(motion).c)
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
@@ -239,3 +246,31 @@ def test_legs_keep_both_feet_still_by_pinocchio(name):
             Jb = foot.placement(np.r_[Q[k, :7], legs.q[k]][None], body.R).J[0]
             np.testing.assert_allclose(Jb[:, :6], Jp[:, :6], atol=1e-12)
             np.testing.assert_allclose(Jb[:, 6:], Jp[:, body.wb.legs_v[foot.idx_v - 6]], atol=1e-12)
+
+
+def test_the_replay_follows_a_whole_body_plan(g1, solved):
+    """held and wbc take the plan's pelvis and legs (bench.wholebody.timeline_legs), and the
+    replay's plan ZMP is the whole body's (the 1 kHz check's), not the upper body's alone."""
+    from bench.replay import replay, replay_model, timeline
+    from bench.wholebody import timeline_legs
+
+    _, res = solved
+    motion = res["alm_zmp"].motion
+    rm = replay_model(g1)
+    tl = timeline(g1, rm.layout.tracked_joints, motion, rm.dt, 1.0, 1.0, 0.6, 0.5, 0.3)
+    legs = timeline_legs(g1, motion, tl)
+    k = tl.n_settle + np.arange(0, tl.n_motion, 97)
+    np.testing.assert_allclose(legs.offset[k], _pelvis_at(motion, k, tl), atol=1e-12)
+    assert timeline_legs(g1, res["alm"].motion, tl) is None
+    chk, _ = check_whole_body(g1, motion, pelvis_spline(motion))
+    held = replay(g1, motion, controller="held").metrics
+    assert held["leg_control_is"].startswith("PD to the plan's legs")
+    assert chk.zmp_min_margin_m - 1e-9 <= held["plan_zmp_min_margin_m"] <= chk.zmp_min_margin_m + 0.005
+    assert replay(g1, res["alm"].motion, controller="held").metrics["plan_zmp_min_margin_m"] < -0.05
+    wbc = replay(g1, motion, controller="wbc").metrics
+    assert wbc["plan_zmp_min_margin_m"] == pytest.approx(held["plan_zmp_min_margin_m"])
+    assert not wbc["fell"]
+
+
+def _pelvis_at(motion, k, tl):
+    return pelvis_spline(motion)(motion.t_start + (k - tl.n_settle) * tl.dt)

@@ -1,5 +1,9 @@
 """The whole-body controller's centre-of-mass reference, made in advance from the plan.
 
+A whole-body plan (methods/alm_zmp.py) gets the same reference, from its upper body: measured on
+cmu_02_06 [0:4 s], its own centre of mass (pelvis and legs moved) as the reference tipped Talos and
+G1 under wbc where this one, with the leg posture task following the plan's legs, kept both up.
+
 The plan moves the upper body with the pelvis and legs at standing; its centre of mass c_plan and
 its rigid-body ZMP p_plan follow (bench.planzmp). Where p_plan leaves the soles the reference
 moves the centre of mass so that the cart-table ZMP p = c - (z_c / g) c'' of the moved centre of
