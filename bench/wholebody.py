@@ -380,12 +380,20 @@ def legs_from_file(robot: Any, raw: dict) -> Any:
     return lambda times: planned_legs(robot, pelvis, np.asarray(times, float))
 
 
+def pelvis_spline(motion: Any):
+    """The pelvis offsets BSpline a whole-body motion carries (its `extras`), else None."""
+    ex = motion.extras
+    if "pelvis_spline_knots" not in ex:
+        return None
+    from scipy.interpolate import BSpline
+
+    return BSpline(np.asarray(ex["pelvis_spline_knots"]), np.asarray(ex["pelvis_spline_coefs"]), motion.spline.k)
+
+
 def timeline_legs(robot: Any, motion: Any, tl: Any) -> LegMotion | None:
     """A whole-body motion's pelvis and legs at every step of a replay timeline (bench.replay.
     timeline: step k plays the motion at t_start + (k - n_settle) dt; before and after, the plan
     rests with the pelvis at standing, as its spline does), else None (an upper-body plan)."""
-    from bench.wholebodycheck import pelvis_spline
-
     pelvis = pelvis_spline(motion)
     if pelvis is None:
         return None
@@ -398,7 +406,6 @@ def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion,
     the upper body's (tl.q, qd, qdd, robot.upper_joint_names order) with the pelvis and the legs
     moving as `legs` (every step), free-flyer RNEA (bench.wholebodycheck's margin)."""
     from bench.planzmp import PlanZmp, hull_margin
-    from bench.wholebodycheck import NO_SUPPORT_MARGIN_M
 
     body = StandingBody(robot)
     pel = (legs.offset[rows], legs.offset_d[rows], legs.offset_dd[rows])
@@ -407,5 +414,5 @@ def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion,
     _, wrench = body.inverse_dynamics(Q, V, A)
     zmp = body.zmp(wrench)
     margin = hull_margin(np.nan_to_num(zmp), body.hull)
-    margin[~np.isfinite(zmp[:, 0])] = NO_SUPPORT_MARGIN_M
+    margin[~np.isfinite(zmp[:, 0])] = mt.NO_SUPPORT_MARGIN_M
     return PlanZmp(np.asarray(times, float), zmp, margin)

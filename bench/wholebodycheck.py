@@ -14,12 +14,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from bench.metrics import NO_SUPPORT_MARGIN_M  # the margin where the floor would have to pull
 from bench.motion import Motion
 from bench.plancheck import PlanCheck, sample_times
 from bench.planzmp import hull_margin
-from bench.wholebody import StandingBody, sample_pelvis
-
-NO_SUPPORT_MARGIN_M = -1.0  # the margin where the floor would have to pull (as bench.planzmp)
+from bench.wholebody import StandingBody, pelvis_spline, sample_pelvis
 
 
 class WholeBodySamples(NamedTuple):
@@ -117,16 +116,6 @@ def check_whole_body(
     """The whole-body plan check at `rate_hz` over the motion's interval."""
     s = sample_whole_body(robot, motion, pelvis, sample_times(motion, rate_hz))
     return summarise(robot, s, rate_hz), s
-
-
-def pelvis_spline(motion: Motion):
-    """The pelvis offsets BSpline a whole-body motion carries (its `extras`), else None."""
-    ex = motion.extras
-    if "pelvis_spline_knots" not in ex:
-        return None
-    from scipy.interpolate import BSpline
-
-    return BSpline(np.asarray(ex["pelvis_spline_knots"]), np.asarray(ex["pelvis_spline_coefs"]), motion.spline.k)
 
 
 def plan_check(robot: Any, motion: Motion, rate_hz: float = 1000.0) -> PlanCheck | None:
