@@ -108,8 +108,9 @@ def main() -> int:
         f"- CPU time of all runs: {cpu_h:.2f} core-hours; motion: {motion_min:.1f} min per robot x method",
         *[f"- {note}" for note in args.note],
         "",
-        f"Regenerate: `{' '.join(meta.get('command', ['mimicbench', 'run', '--suite', 'corpus']))}`, then "
-        f"`python benchmarks/corpus_results.py DIR`.",
+        "Regenerate: `mimicbench run --suite corpus --clips ../shared/corpus/cmu_subjects_01-09 --out DIR`, then "
+        "`python benchmarks/corpus_results.py DIR` (this run: "
+        f"`{' '.join(meta.get('command', []))}`).",
         "",
         "## Cost per stage (CPU-seconds per motion-second)",
         "",
