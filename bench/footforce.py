@@ -18,8 +18,9 @@ from scipy.optimize import nnls
 
 
 def pyramid_edges(mu: float) -> np.ndarray:
-    """Edges [4, 3] (unit vectors, world axes, floor normal +Z) of the friction pyramid
-    |f_x|, |f_y| <= mu f_z / sqrt(2) (inscribed in the cone of coefficient mu)."""
+    """Edges [4, 3] (unit vectors, world axes, floor normal +Z) of the four-edge friction pyramid
+    |f_x| + |f_y| <= mu f_z / sqrt(2): a diamond inscribed in the cone of coefficient mu (its
+    tips, along x and y, reach 0.71 mu f_z; its diagonals 0.5 mu f_z)."""
     a = mu / np.sqrt(2.0)
     e = np.array([[a, 0, 1], [-a, 0, 1], [0, a, 1], [0, -a, 1]], float)
     return e / np.linalg.norm(e, axis=1, keepdims=True)
