@@ -41,3 +41,19 @@ def test_replay_self_contact_finds_the_pair_and_its_depth() -> None:
     assert out["self_contact_pairs"] == "a|b"  # the floor contact of c is not a self-contact
     np.testing.assert_allclose(out["self_penetration_max_m"], 0.02, atol=1e-12)
     assert out["self_contact_steps_over_1mm"] == 2  # 10 and 20 mm, not 0.5 mm
+
+
+def test_replay_self_contact_is_scored_up_to_the_fall() -> None:
+    """bench.replay.scoring: contacts after the fall index (a robot lying on its arm) add nothing."""
+    from types import SimpleNamespace
+
+    from bench.replay.scoring import _self_contact
+
+    model = mujoco.MjModel.from_xml_string(TWO_BALLS)
+    x = np.array([0.0, 0.06, 0.0, 0.07, 0.07])  # a touches b 10 mm deep at step 1, then 20 mm from step 3
+    depth = np.maximum(0.25 - (0.3 - x), 0.0)
+    tr = SimpleNamespace(qpos=np.column_stack([x, np.zeros(5)]), self_found=(depth > 0).astype(int), self_dist=-depth)
+    rm = SimpleNamespace(model=model, layout=SimpleNamespace(floor_geom="floor"))
+    whole, before = _self_contact(rm, tr, 5), _self_contact(rm, tr, 3)  # the robot fell at step 3
+    assert (whole["self_contact_steps"], before["self_contact_steps"]) == (3, 1)
+    np.testing.assert_allclose([whole["self_penetration_max_m"], before["self_penetration_max_m"]], [0.02, 0.01])

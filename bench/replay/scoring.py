@@ -91,7 +91,7 @@ def score(
         "joint_rmse_rad": mt.joint_rmse(q_sim[during], tr.q_ref[during]),
         "hand_error_m": hands.rms_m,
         "self_collision_steps": int(np.count_nonzero(self_contacts > 0)),
-        **_self_contact(rm, tr),
+        **_self_contact(rm, tr, rs.fall_index(tr.times, fall.fell, fall.first_fall_time_s)),
         "sim_time_s": float(T * rm.dt),
         "wall_time_s": tr.wall_time_s,
         # extras
@@ -159,13 +159,15 @@ def _descriptions(max_drop_m: float, passive: bool) -> dict[str, str]:
     }
 
 
-def _self_contact(rm: ReplayModel, tr: Trace) -> dict[str, Any]:
-    """Robot-robot contact figures (bench.selfcollision.replay_self_contact) of a trace."""
+def _self_contact(rm: ReplayModel, tr: Trace, end: int) -> dict[str, Any]:
+    """Robot-robot contact figures (bench.selfcollision.replay_self_contact) of a trace's samples
+    before `end` (bench.replayscore.fall_index): scored up to a fall, as every other figure, so a
+    robot lying on the floor with an arm under its torso adds nothing."""
     from bench.selfcollision import replay_self_contact
 
     if tr.self_found is None:
         return {}
-    return replay_self_contact(rm.model, tr.qpos, tr.self_found, tr.self_dist, rm.layout.floor_geom)
+    return replay_self_contact(rm.model, tr.qpos[:end], tr.self_found[:end], tr.self_dist[:end], rm.layout.floor_geom)
 
 
 def _end_com_margin(rm: ReplayModel, tr: Trace) -> float:
