@@ -41,7 +41,7 @@ def test_two_node_cluster_rows_equal_local_and_files_reach_the_driver(tmp_path, 
     import ray
 
     register_fake_method()
-    monkeypatch.setenv("FAKE_SLEEP_S", "0.5")  # long enough that both nodes get work
+    monkeypatch.setenv("FAKE_SLEEP_S", "1.5")  # long enough that both nodes get work, on a loaded machine too
     jobs = _jobs(tmp_path, 6)
     local: dict[str, dict] = {}
     runner.run_jobs(jobs, lambda j, r: local.setdefault(j.run_key, r), execute=fake_execute_files, workers=2)
