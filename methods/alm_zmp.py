@@ -525,7 +525,7 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
         motion, pelvis = _plan(problem, solver, x, knots, frame_times)
         cert, samples = _certify(robot, motion, pelvis, cfg)
         new_times = _violating_times(samples, robot, cfg) if (out.converged and not cert["passed"]) else np.array([])
-        new_times = _densify(new_times, knots, t_end)
+        new_times = alm._densified(new_times, knots, t_end)
         refinements.append(
             {
                 "constraint_samples": len(solver.cons.times),
@@ -612,16 +612,6 @@ def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
             need = cfg.zmp_margin_m * 1000
             return f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles"
     return ""
-
-
-def _densify(new_times, knots, t_end):
-    """The violating times and their knot intervals at 8 samples each (one round per region)."""
-    if not len(new_times):
-        return new_times
-    h = knots[bspline.DEGREE + 1] - knots[bspline.DEGREE]
-    m0 = np.floor(new_times / h)
-    dense = (np.unique(m0)[:, None] + np.linspace(0, 1, 9)[None, :-1]).ravel() * h
-    return np.unique(np.concatenate([new_times, dense[(dense > 0) & (dense < t_end)]]))
 
 
 def _plan(problem: Problem, solver: _Solver, x, knots, frame_times) -> tuple[Motion, BSpline]:
