@@ -17,6 +17,8 @@ from bench.replay.timeline import timeline
 from bench.rnea import torques
 from bench.wholebody import timeline_legs
 
+STOP_AFTER_FALL_S = 0.5  # simulated after a fall (the rerun log shows the fall; nothing is scored there)
+
 if TYPE_CHECKING:
     from bench.motion import Motion
 
@@ -86,6 +88,7 @@ def replay(
     leg_feedforward: bool = True,
     balance: str | None = None,
     controller: str | controllers.Controller | None = None,
+    stop_after_fall_s: float | None = STOP_AFTER_FALL_S,
 ) -> ReplayResult:
     """Replay `motion` (joints: the robot's upper body, any order) on `robot` and score it.
 
@@ -101,6 +104,8 @@ def replay(
     controller="cart-table".
     `qvel0` [nv] starts the robot moving (a push); `model` replaces the robot's replay model
     (e.g. one with other limits, built with `ReplayModel(robot.mj_spec(), robot_layout(robot))`).
+    The simulation stops `stop_after_fall_s` after a fall (bench.replay.simulate; None: it runs
+    to the end): every figure is scored up to the fall, and the robot on the floor costs CPU.
     """
     ctl = resolve_controller(controller, balance, leg_feedforward)
     t_build = time.perf_counter()
@@ -126,14 +131,17 @@ def replay(
     qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
     qpos0[rm.tracked_qadr] = tl.q[0]
     s0 = rm.initial_state(qpos0, qvel0)
-    tr = run_controls(rm, s0, cmd.ctrl, tl.q) if cmd.policy is None else run_policy(rm, s0, cmd.policy, tl.q)
+    if cmd.policy is None:
+        tr = run_controls(rm, s0, cmd.ctrl, tl.q, stop_after_fall_s)
+    else:
+        tr = run_policy(rm, s0, cmd.policy, tl.q, stop_after_fall_s)
 
     step = max(1, int(round(1.0 / (hand_rate_hz * dt))))
-    rows = np.arange(n_settle, min(n_settle + n_motion + 1, T), step)
+    rows = np.arange(n_settle, min(n_settle + n_motion + 1, len(tr.times)), step)  # simulated rows only
     frames = [upper.getFrameId(robot.keypoint_frames[h]) for h in ("right_hand", "left_hand")]
     hands_sim = _hands(upper, frames, tr.qpos[rows][:, rm.tracked_qadr])
     hands_plan = _hands(upper, frames, tl.q[rows])
-    scored, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan)
+    scored, series = score(rm, tr, n_settle, n_motion, hands_sim, hands_plan, hand_rows=rows, planned_steps=T)
     metrics: dict[str, Any] = {"controller": ctl.name, **scored}  # CONTRACT order: the controller first
     metrics["hand_error_is"] = (
         f"RMS over the motion (up to a fall) sampled at {1.0 / (step * dt):g} Hz and both hands of "

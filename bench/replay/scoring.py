@@ -16,7 +16,7 @@ import numpy as np
 from bench import metrics as mt
 from bench import replayscore as rs
 from bench.replay.model import ReplayModel
-from bench.replay.simulate import Trace
+from bench.replay.simulate import FALL_DROP_M, Trace
 
 
 class ReplaySeries(NamedTuple):
@@ -51,15 +51,20 @@ def score(
     motion_steps: int,
     hands_sim: np.ndarray | None = None,
     hands_plan: np.ndarray | None = None,
-    max_drop_m: float = 0.15,
+    max_drop_m: float = FALL_DROP_M,
+    hand_rows: np.ndarray | None = None,
+    planned_steps: int | None = None,
 ) -> tuple[dict[str, Any], ReplaySeries]:
     """The CONTRACT `replay --json` metrics (plus extras) from a trace.
 
     Windows: `fell` and self-collisions over the whole replay; ZMP and torque from the end of
     the settling (so the first touch-down is not scored) to the end; joint and hand tracking
-    during the motion only. `hands_*` [S, H, 3] are hand positions sampled in the motion window.
+    during the motion only. `hands_*` [S, H, 3] are hand positions sampled in the motion window,
+    at trace rows `hand_rows` (scored up to a fall when given). `planned_steps`: the replay's
+    length as planned, where the simulation stopped after a fall (default: the trace's).
     """
     T = len(tr.times)
+    planned = T if planned_steps is None else int(planned_steps)
     after = slice(min(settle_steps, T - 1), T)
     during = slice(settle_steps, min(settle_steps + motion_steps + 1, T))
     q_sim = tr.qpos[:, rm.tracked_qadr]
@@ -78,7 +83,9 @@ def score(
     if not fall.fell and com_end < 0.0:  # tipping over at the end: a longer hold would see it fall
         fall = fall._replace(fell=True, first_fall_time_s=float(tr.times[-1]))
     self_contacts = tr.all_found - tr.floor_found
-    hands = mt.hand_error(hands_sim, hands_plan) if hands_sim is not None else mt.HandError(float("nan"), float("nan"))
+    hands = _hand_error(
+        hands_sim, hands_plan, hand_rows if fall.fell else None, rs.fall_index(tr.times, True, fall.first_fall_time_s)
+    )
     names = rm.layout.tracked_joints
     m = rm.model
     passive = bool(np.any(m.dof_damping[rm.tracked_dadr] > 0) or np.any(m.dof_frictionloss[rm.tracked_dadr] > 0))
@@ -112,7 +119,9 @@ def score(
         "rate_hz": 1.0 / rm.dt,
         "settle_s": settle_steps * rm.dt,  # rest -> start posture, then held (not scored but for falls)
         "motion_s": motion_steps * rm.dt,
-        "hold_s": (T - settle_steps - motion_steps) * rm.dt,
+        "hold_s": (planned - settle_steps - motion_steps) * rm.dt,
+        "planned_sim_time_s": planned * rm.dt,
+        "stopped_after_fall": planned > T,
         "no_support_margin_m": mt.NO_SUPPORT_MARGIN_M,
     }
     # support-aware margins, everything scored up to the fall, fall time and reason (bench.replayscore)
@@ -137,6 +146,20 @@ def score(
         self_penetration_m=None if tr.self_found is None else np.where(tr.self_found > 0, -tr.self_dist, 0.0).clip(0.0),
     )
     return metrics, series
+
+
+def _hand_error(sim: np.ndarray | None, plan: np.ndarray | None, rows: np.ndarray | None, end: int) -> mt.HandError:
+    """bench.metrics.hand_error of the samples at trace `rows` before row `end` (a fall's; NaN if
+    none is left), of every sample if `rows` is None."""
+    nan = mt.HandError(float("nan"), float("nan"))
+    if sim is None:
+        return nan
+    if rows is not None:
+        keep = np.asarray(rows) < end
+        if not keep.any():
+            return nan
+        sim, plan = sim[keep], plan[keep]
+    return mt.hand_error(sim, plan)
 
 
 def _descriptions(max_drop_m: float, passive: bool) -> dict[str, str]:

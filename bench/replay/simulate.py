@@ -3,6 +3,12 @@
 Open loop (`simulate`, `run_controls`): every control is known in advance and `mujoco.rollout`
 runs them in C. Closed loop (`run_policy`): a controller's policy reads the simulated state
 at every step and MuJoCo is stepped from Python. Both record the same `Trace`.
+Both can stop soon after a fall (`stop_after_fall_s`): every figure is scored up to the fall, so
+simulating the robot on the floor costs CPU and changes nothing scored. They then look for the fall
+rule of `bench.metrics.fall_check` (the pelvis `FALL_DROP_M` below its start height, or a body
+other than a foot on the floor) every `CHUNK_S` and stop `stop_after_fall_s` after its first
+sample; every row before the stop is bit-identical to a full run's (the open loop runs
+mujoco.rollout chunk by chunk, each from the last state and the solver's warm start).
 MuJoCo computes sensors inside `mj_step` before it integrates, so the sensor row of step k
 belongs to the state *before* step k; the recorded states are shifted by one so that row k of
 every array is one instant.
@@ -18,6 +24,9 @@ import numpy as np
 from mujoco import rollout
 
 from bench.replay.model import STATE, ReplayModel
+
+FALL_DROP_M = 0.15  # the pelvis drop that is a fall (bench.replay.score's max_drop_m)
+CHUNK_S = 0.25  # simulated seconds between two looks for a fall
 
 if TYPE_CHECKING:
     from bench.replay.controllers import Policy
@@ -61,18 +70,49 @@ def simulate(
     return run_controls(rm, rm.initial_state(qpos0, qvel0), ctrl, q_ref)
 
 
-def run_controls(rm: ReplayModel, s0: np.ndarray, ctrl: np.ndarray, q_ref: np.ndarray) -> Trace:
-    """Open loop: the controls [T, nu] from the full-physics state s0, in C (mujoco.rollout)."""
+def run_controls(
+    rm: ReplayModel,
+    s0: np.ndarray,
+    ctrl: np.ndarray,
+    q_ref: np.ndarray,
+    stop_after_fall_s: float | None = None,
+) -> Trace:
+    """Open loop: the controls [T, nu] from the full-physics state s0, in C (mujoco.rollout);
+    with `stop_after_fall_s`, in chunks, stopping that long after a fall (module docstring)."""
+    m, d = rm.model, rm.data
+    T = len(ctrl)
     t0 = time.perf_counter()
-    state, sensordata = rollout.rollout(rm.model, rm.data, s0[None], ctrl[None], skip_checks=False)
+    if stop_after_fall_s is None:
+        state, sensordata = rollout.rollout(m, d, s0[None], ctrl[None], skip_checks=False)
+        wall = time.perf_counter() - t0
+        states = np.concatenate([s0[None], state[0, :-1]], axis=0)
+        return record(rm, states, sensordata[0], ctrl, q_ref, wall)
+    states = np.empty((T + 1, rm.state_size))  # row k: the state before step k (T: after the last)
+    sd = np.empty((T, m.nsensordata))
+    states[0] = s0
+    watch = FallWatch(rm, s0, stop_after_fall_s)
+    k, warm, chunk = 0, None, max(1, int(round(CHUNK_S / rm.dt)))
+    while k < watch.end(T):
+        n = min(chunk, watch.end(T) - k)
+        st, se = rollout.rollout(m, d, states[k][None], ctrl[None, k : k + n], initial_warmstart=warm)
+        states[k + 1 : k + n + 1], sd[k : k + n] = st[0], se[0]
+        warm = d.qacc_warmstart[None].copy()  # what the next step of one long rollout would start from
+        watch.look(k, states[k : k + n, watch.z_col], sd[k : k + n])
+        k += n
     wall = time.perf_counter() - t0
-    states = np.concatenate([s0[None], state[0, :-1]], axis=0)
-    return record(rm, states, sensordata[0], ctrl, q_ref, wall)
+    return record(rm, states[:k], sd[:k], ctrl[:k], q_ref[:k], wall)
 
 
-def run_policy(rm: ReplayModel, s0: np.ndarray, policy: Policy, q_ref: np.ndarray) -> Trace:
+def run_policy(
+    rm: ReplayModel,
+    s0: np.ndarray,
+    policy: Policy,
+    q_ref: np.ndarray,
+    stop_after_fall_s: float | None = None,
+) -> Trace:
     """Closed loop: the controls of `policy(k, qpos, qvel)` at every step k (the policy decides
-    how often it recomputes them), len(q_ref) steps from the full-physics state s0."""
+    how often it recomputes them), len(q_ref) steps from the full-physics state s0; with
+    `stop_after_fall_s`, stopping that long after a fall (module docstring)."""
     m, d = rm.model, rm.data
     T = len(q_ref)
     mujoco.mj_setState(m, d, s0, STATE)
@@ -80,14 +120,48 @@ def run_policy(rm: ReplayModel, s0: np.ndarray, policy: Policy, q_ref: np.ndarra
     states = np.empty((T, rm.state_size))
     sd = np.empty((T, m.nsensordata))
     ctrl = np.empty((T, m.nu))
+    watch = FallWatch(rm, s0, np.inf if stop_after_fall_s is None else stop_after_fall_s)
+    chunk = max(1, int(round(CHUNK_S / rm.dt)))
     t0 = time.perf_counter()
-    for k in range(T):
+    k = 0
+    while k < watch.end(T):
         mujoco.mj_getState(m, d, states[k], STATE)
         d.ctrl[:] = ctrl[k] = policy(k, d.qpos.copy(), d.qvel.copy())
         mujoco.mj_step(m, d)
         sd[k] = d.sensordata
+        k += 1
+        if stop_after_fall_s is not None and (k % chunk == 0 or k == T):
+            a = (k - 1) // chunk * chunk
+            watch.look(a, states[a:k, watch.z_col], sd[a:k])
     wall = time.perf_counter() - t0
-    return record(rm, states, sd, ctrl, q_ref, wall)
+    return record(rm, states[:k], sd[:k], ctrl[:k], q_ref[:k], wall)
+
+
+class FallWatch:
+    """The fall rule of bench.metrics.fall_check on trace rows as they come, and where the
+    simulation may stop (`end`: the trace rows to keep, `stop_after_fall_s` past the fall)."""
+
+    def __init__(self, rm: ReplayModel, s0: np.ndarray, stop_after_fall_s: float):
+        self.z_col = rm.qpos_in_state.start + rm.root_qadr + 2  # the pelvis height in a state row
+        self.z0 = float(s0[self.z_col])
+        self.floor = rm.sensors.floor_wrench.start
+        self.feet = rm.sensors.foot_found
+        self.tail = stop_after_fall_s / rm.dt
+        self.fall_row: int | None = None
+
+    def look(self, k: int, pelvis_z: np.ndarray, sd: np.ndarray) -> None:
+        """Trace rows k, k + 1, ...: their pelvis heights and sensor rows."""
+        if self.fall_row is not None:
+            return
+        non_foot = sd[:, self.floor] - sd[:, self.feet].sum(axis=1)
+        bad = (self.z0 - pelvis_z > FALL_DROP_M) | (non_foot > 0)
+        if bad.any():
+            self.fall_row = k + int(np.argmax(bad))
+
+    def end(self, T: int) -> int:
+        if self.fall_row is None or not np.isfinite(self.tail):
+            return T
+        return min(T, self.fall_row + 1 + int(round(self.tail)))
 
 
 def record(
