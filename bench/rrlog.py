@@ -18,6 +18,8 @@ Entities (timeline `time`, seconds from the start of the replay):
   plots/zmp_margin/plan            Scalars: the plan's rigid-body ZMP margin, m (100 Hz)
   plots/self_contact/penetration_mm  Scalars: deepest robot-robot penetration, mm (every contact step,
                                    0 at the plot rate elsewhere); plots/self_contact/over_1mm the line
+  events                           TextLog: the motion's start and end, the fall (and why), and where
+                                   the simulation stopped after it (bench.replay.simulate), a tab
 Everything goes through `rr.send_columns` (one call per entity), never per-frame `rr.log`.
 """
 
@@ -70,6 +72,7 @@ def blueprint(chains: tuple[str, ...] = ("torso_head", "left_arm", "right_arm"))
                         axis_y=rrb.ScalarAxis(range=(-0.1, 0.15)),
                     ),
                     rrb.TimeSeriesView(origin="plots/self_contact", name="self-contact: deepest penetration (mm)"),
+                    rrb.TextLogView(origin="events", name="events: motion, fall, stop"),
                 ),
             ),
             column_shares=[3, 2],
@@ -363,6 +366,31 @@ def _log_plots(rec: rr.RecordingStream, robot: Any, series: Any) -> None:
             )
     _log_margins(rec, series, rows)
     _log_self_contact(rec, series)
+    _log_events(rec, series)
+
+
+def event_lines(series: Any) -> list[tuple[float, str, str]]:
+    """(time s, level, text) of the replay's events: the motion's start and end, the fall, the stop."""
+    end = float(series.times[-1])
+    out = [(float(series.settle_s), "INFO", "motion starts")]
+    if series.settle_s + series.motion_s <= end:
+        out.append((float(series.settle_s + series.motion_s), "INFO", "motion ends"))
+    fall = getattr(series, "fall_s", None)
+    if fall is not None:
+        reason = getattr(series, "fall_reason", "")
+        out.append((float(fall), "WARN", f"fell ({reason}): every figure is scored up to here" if reason else "fell"))
+    if getattr(series, "stopped_after_fall", False) and fall is not None:
+        out.append((end, "WARN", f"simulation stopped {end - fall:.2f} s after the fall"))
+    return sorted(out, key=lambda e: e[0])
+
+
+def _log_events(rec: rr.RecordingStream, series: Any) -> None:
+    events = event_lines(series)
+    rec.send_columns(
+        "events",
+        indexes=[_time([t for t, _, _ in events])],
+        columns=rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
+    )
 
 
 def _log_self_contact(rec: rr.RecordingStream, series: Any) -> None:

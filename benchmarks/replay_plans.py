@@ -13,8 +13,9 @@ row: the plans of one clip x robot x method are the same plan) is replayed as th
   with the early stop), e.g. `--against "convex hulls of <= 64 vertices"`.
 
 It prints one line per plan (fell / fall time / reason both ways, the CPU seconds of each) and
-every metric that differs, and at the end the fields that differed anywhere. With `--rows` (the
-run folder's runs.parquet) it also says whether the fall outcome agrees with the row's.
+every metric that differs (timings aside: bench.results.is_timing), and at the end the fields that
+differed anywhere. With `--rows` (the run folder's runs.parquet) it also says whether the fall
+outcome agrees with the row's.
 `--clips` keeps the plans of clips whose names start with one of these.
 """
 
@@ -31,6 +32,7 @@ import numpy as np
 
 from bench.motion import load_motion
 from bench.replay import replay, replay_model
+from bench.results import is_timing
 from bench.robots import load_robot
 
 
@@ -42,9 +44,6 @@ def same(a, b) -> bool:
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
     return a == b
-
-
-TIMINGS = ("wall_time_s", "rollout_wall_time_s", "model_build_s", "real_time_factor")
 
 
 def variant_model(robot, name: str):
@@ -103,7 +102,7 @@ def main() -> int:
                 out.append((m, time.process_time() - t))
             (a, ca), (b, cb) = out
             n += 1
-            diff = [k for k in sorted(set(a) | set(b)) if k not in TIMINGS and not same(a.get(k), b.get(k))]
+            diff = [k for k in sorted(set(a) | set(b)) if not is_timing(k) and not same(a.get(k), b.get(k))]
             differs.update(diff)
             row = ""
             if rows is not None:

@@ -10,13 +10,13 @@ import pytest
 
 from bench.replay import ReplayModel, replay, run_controls, run_policy
 from bench.replay.simulate import CHUNK_S, FALL_DROP_M
+from bench.results import is_timing
 from tests.replay_models import box_layout, box_robot_spec, standing_qpos
 
 # over the whole simulated replay, so they may differ when it stops after a fall (the robot lying on
 # the floor is no longer simulated): the simulated length, the deepest pelvis drop, whether a body
 # ever touched the floor, the centre of mass at the last sample; `stopped_after_fall` says which
 WHOLE_REPLAY = ("sim_time_s", "pelvis_drop_m", "non_foot_floor_contact", "end_com_margin_m", "stopped_after_fall")
-TIMINGS = ("wall_time_s", "rollout_wall_time_s", "model_build_s", "real_time_factor")
 
 
 def _same(a, b) -> bool:
@@ -128,7 +128,7 @@ def test_g1_replay_figures_are_the_same_with_and_without_the_early_stop(g1, push
     b = replay(g1, motion, qvel0=qvel0, stop_after_fall_s=None).metrics
     assert a.keys() == b.keys()
     assert a["fell"] is bool(push)
-    differ = sorted(k for k in a if k not in TIMINGS and not _same(a[k], b[k]))
+    differ = sorted(k for k in a if not is_timing(k) and not _same(a[k], b[k]))
     assert set(differ) <= set(WHOLE_REPLAY), differ
     assert a["stopped_after_fall"] is bool(push) and not b["stopped_after_fall"]
     assert a["planned_sim_time_s"] == b["planned_sim_time_s"] == b["sim_time_s"]
@@ -136,3 +136,26 @@ def test_g1_replay_figures_are_the_same_with_and_without_the_early_stop(g1, push
         assert a["sim_time_s"] < b["sim_time_s"] - 1.0
         assert a["sim_time_s"] == pytest.approx(a["fall_replay_time_s"] + 0.5 + 0.001, abs=1e-9)
         assert a["hold_s"] == b["hold_s"]
+
+
+def test_the_rerun_log_of_a_stopped_replay_ends_at_the_stop_and_says_so(g1, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from bench.rrlog import event_lines
+
+    qvel0 = np.zeros(g1.mj_model().nv)
+    qvel0[1] = 0.6  # falls during the motion (see above)
+    path = tmp_path / "fall.rrd"
+    result = replay(g1, _swing(g1, 2.0), qvel0=qvel0, rrd_path=str(path))
+    s, m = result.series, result.metrics
+    assert m["stopped_after_fall"] and s.stopped_after_fall
+    assert s.times[-1] == pytest.approx(m["sim_time_s"] - 0.001) and len(s.qpos) == len(s.times)
+    events = event_lines(s)
+    assert [e[2].split(" ")[0] for e in events] == ["motion", "fell", "simulation"]  # it fell before the end
+    assert events[1][0] == m["fall_replay_time_s"] and m["fall_reason"] in events[1][2]
+    assert events[2][0] == s.times[-1] and "0.50 s after the fall" in events[2][2]
+    store = RrdReader(path).store()
+    assert "/events" in set(store.schema().entity_paths())
+    pelvis = f"/world/robot/{g1.pelvis} "
+    line = next(ln for ln in store.summary().splitlines() if ln.startswith(pelvis) and "time" in ln)
+    assert f"rows={len(range(0, len(s.times), 20))}" in line  # poses at 50 Hz up to the stop

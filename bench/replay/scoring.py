@@ -42,6 +42,9 @@ class ReplaySeries(NamedTuple):
     plan_zmp_xy: np.ndarray | None = None  # [P, 2]
     plan_zmp_margin_m: np.ndarray | None = None  # [P]
     self_penetration_m: np.ndarray | None = None  # [T] deepest robot-robot penetration (>= 0; 0: none)
+    fall_s: float | None = None  # s from the start of the replay: the fall's first sample (None: stood)
+    fall_reason: str = ""
+    stopped_after_fall: bool = False  # the simulation stopped soon after the fall (times end there)
 
 
 def score(
@@ -144,6 +147,9 @@ def score(
         settle_s=settle_steps * rm.dt,
         motion_s=motion_steps * rm.dt,
         self_penetration_m=None if tr.self_found is None else np.where(tr.self_found > 0, -tr.self_dist, 0.0).clip(0.0),
+        fall_s=metrics["fall_replay_time_s"] if metrics["fell"] else None,
+        fall_reason=metrics["fall_reason"],
+        stopped_after_fall=metrics["stopped_after_fall"],
     )
     return metrics, series
 
