@@ -1,6 +1,7 @@
 """Real-time factor of the replay (simulated seconds per wall-clock second), both robots, 1 kHz.
 
     python benchmarks/replay_rtf.py [--seconds 10] [--repeats 3] [--rrd] [--stages] [--variants] [--profile]
+                                    [--lengths 4,8,16,32] [--robots g1,talos]
 
 The motion: the robot's rest posture with every arm joint swinging (0.3 rad, 0.5 Hz) for
 `--seconds`, after the default 1 s settling and before the 1 s hold. Reported per robot: the
@@ -24,6 +25,13 @@ averaged over a rollout of the swing motion stepped in Python with a timer callb
 phase's figure carries a little of the callback's overhead) and the contacts: robot-floor and
 robot-robot contacts per step, and the geom pairs whose bounding boxes overlap (those reach
 MuJoCo's narrow phase; mesh-mesh pairs cost GJK/EPA) per step, the most frequent named.
+
+`--lengths` adds, per robot, the replay's CPU time (no log) against the motion's length on a
+periodic motion (the same arm swing at full amplitude every second, 1 s ramps at both ends), so
+that every motion second costs what every other does: a linear fit cost = a + b T, the log-log
+slope of cost - a, and cost(T_max) / (2 cost(T_max / 2)) (below 1 for a linear stage with a fixed
+cost). It separates the length from the content, which prefix windows of one clip mix
+(benchmarks/scaling.py).
 """
 
 from __future__ import annotations
@@ -316,6 +324,41 @@ def variants(robot, motion, repeats: int) -> None:
         )
 
 
+def periodic_motion(robot, seconds: float) -> Motion:
+    """The swing at full amplitude (1 s ramps in and out): every second like every other."""
+    times = np.linspace(0.0, seconds, int(seconds * 20) + 1)
+    arms = arm_joints(robot)
+    phase = np.linspace(0.0, np.pi, len(arms))
+    ramp = np.clip(times, 0.0, 1.0) * np.clip(seconds - times, 0.0, 1.0)
+    q = np.tile(robot.upper_rest_q, (len(times), 1))
+    q[:, arms] += 0.3 * np.sin(2 * np.pi * 0.5 * times[:, None] + phase) * ramp[:, None]
+    q = np.clip(q, robot.limits.q_min, robot.limits.q_max)
+    return Motion.from_samples(times, q, robot.upper_joint_names, robot=robot.name)
+
+
+def lengths(robot, seconds: list[float], repeats: int) -> None:
+    """The replay's CPU time against the motion's length (see the module docstring)."""
+    print(f"\n{robot.name}: replay CPU (no log) against the length of a periodic motion, least of {repeats}\n")
+    print("| motion s | replay s simulated | CPU s | CPU us/step | fell |\n|---:|---:|---:|---:|---|")
+    rows = []
+    for sec in seconds:
+        motion = periodic_motion(robot, sec)
+        best = np.inf
+        for _ in range(repeats):
+            t = time.process_time()
+            m = replay(robot, motion).metrics
+            best = min(best, time.process_time() - t)
+        rows.append((sec, best))
+        print(f"| {sec:g} | {m['sim_time_s']:.2f} | {best:.3f} | {best / m['sim_time_s'] * 1e3:.1f} | {m['fell']} |")
+    T, cost = np.array(rows).T
+    b, a = np.polyfit(T, cost, 1)
+    slope = np.polyfit(np.log(T), np.log(cost - a), 1)[0] if np.all(cost > a) else float("nan")
+    halves = np.flatnonzero(np.isclose(T, T[-1] / 2))
+    half = cost[-1] / (2 * cost[halves[0]]) if len(halves) else float("nan")
+    print(f"\nfit: a = {a:.3f} s, b = {b:.4f} CPU-s per motion-s; log-log slope of cost - a: {slope:.3f}; ", end="")
+    print(f"cost({T[-1]:g} s) / (2 cost({T[-1] / 2:g} s)) = {half:.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
@@ -324,6 +367,8 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="MuJoCo's per-phase timers and contact pairs")
     ap.add_argument("--stages", action="store_true", help="CPU per step of each stage of the replay call")
     ap.add_argument("--variants", action="store_true", help="the rollout under other MuJoCo settings")
+    ap.add_argument("--lengths", default="", help="motion lengths (s) for the cost-against-length table")
+    ap.add_argument("--robots", default=",".join(robot_names()))
     args = ap.parse_args()
     load = os.getloadavg()[0]
     print(f"load average {load:.2f} on {os.cpu_count()} cores; {args.seconds:g} s swing, best of {args.repeats}\n")
@@ -332,7 +377,7 @@ def main() -> None:
         "|---|---:|---:|---:|---:|---:|---:|---|"
     )
     extra = []
-    for name in robot_names():
+    for name in args.robots.split(","):
         robot = load_robot(name)
         replay_model(robot)  # compile once, not timed
         motion = swing_motion(robot, args.seconds)
@@ -359,6 +404,8 @@ def main() -> None:
             extra.append(lambda robot=robot, motion=motion: variants(robot, motion, args.repeats))
         if args.profile:
             extra.append(lambda robot=robot, motion=motion: profile(robot, motion))
+        if args.lengths:
+            extra.append(lambda robot=robot: lengths(robot, [float(x) for x in args.lengths.split(",")], args.repeats))
     for fn in extra:
         fn()
 
