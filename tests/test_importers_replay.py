@@ -36,7 +36,9 @@ def test_gmr_outputs_replay_on_g1(stem: str, replay) -> None:
             assert m[key] == "held"
         elif key not in ("fell", "success"):
             assert np.isfinite(m[key]), key
-    assert m["sim_time_s"] == pytest.approx(imp.motion.duration_s + 2.0, abs=0.01)  # settle + hold, 1 s each
+    assert m["planned_sim_time_s"] == pytest.approx(imp.motion.duration_s + 2.0, abs=0.01)  # settle + hold, 1 s each
+    stop = m["fall_replay_time_s"] + 0.501 if m["fell"] else np.inf  # it stops 0.5 s after a fall
+    assert m["sim_time_s"] == pytest.approx(min(stop, m["planned_sim_time_s"]))
 
 
 def test_every_format_replays_to_the_same_metrics(tmp_path: Path, replay) -> None:
