@@ -11,7 +11,8 @@ loop) or `wbc` (a whole-body inverse-dynamics QP every control step with balance
 closed loop). The three actuators of a joint add up and MuJoCo clamps the sum at the joint's
 effort limit, so saturation is physical. The plan's own rigid-body ZMP (bench.planzmp) is
 reported beside the measured one: where it leaves the soles, the command itself tips a robot
-whose legs are held.
+whose legs are held. Every figure is scored up to a fall, and the simulation stops 0.5 s after it
+(`stop_after_fall_s`, bench.replay.simulate).
 
 Parts: `model` (the MuJoCo model with the replay's sensors), `timeline` (settle / play / stop /
 hold), `simulate` (open loop by mujoco.rollout, closed loop by stepping), `scoring` (the
