@@ -116,6 +116,7 @@ def run_policy(
     m, d = rm.model, rm.data
     T = len(q_ref)
     mujoco.mj_setState(m, d, s0, STATE)
+    d.qacc_warmstart[:] = 0.0  # as mujoco.rollout starts (the full-physics state leaves it out)
     mujoco.mj_forward(m, d)
     states = np.empty((T, rm.state_size))
     sd = np.empty((T, m.nsensordata))
