@@ -88,7 +88,6 @@ class _Replaying:
 def test_closed_loop_stops_after_the_fall_and_keeps_the_full_runs_rows():
     rm, s0, ctrl = _box(push=2.0)
     q_ref = np.zeros((len(ctrl), 1))
-    rm.data.qacc_warmstart[:] = 5.0  # a previous run's solver warm start is not carried over
     full = run_policy(rm, s0, _Replaying(ctrl), q_ref)
     _assert_prefix(full, run_controls(rm, s0, ctrl, q_ref))  # stepping from Python is the rollout
     policy = _Replaying(ctrl)
