@@ -85,6 +85,20 @@ class _Replaying:
         return {}
 
 
+def test_a_tail_that_ends_before_the_look_keeps_just_the_tail():
+    rm, s0, ctrl = _box(push=2.0)
+    q_ref = np.zeros((len(ctrl), 1))
+    full = run_controls(rm, s0, ctrl, q_ref)
+    fall, chunk = _first_fall(full), int(round(CHUNK_S / rm.dt))
+    assert fall % chunk < chunk - 6  # the fall is seen at the look after fall + 1 + 5
+    for short in (
+        run_controls(rm, s0, ctrl, q_ref, stop_after_fall_s=0.005),
+        run_policy(rm, s0, _Replaying(ctrl), q_ref, stop_after_fall_s=0.005),
+    ):
+        assert len(short.times) == fall + 1 + 5
+        _assert_prefix(short, full)
+
+
 def test_closed_loop_stops_after_the_fall_and_keeps_the_full_runs_rows():
     rm, s0, ctrl = _box(push=2.0)
     q_ref = np.zeros((len(ctrl), 1))
@@ -93,11 +107,11 @@ def test_closed_loop_stops_after_the_fall_and_keeps_the_full_runs_rows():
     policy = _Replaying(ctrl)
     short = run_policy(rm, s0, policy, q_ref, stop_after_fall_s=0.2)
     fall = _first_fall(full)
-    # it looks every chunk: it stops at the first look at or after fall + tail
+    # it looks every chunk, so it may step past fall + tail up to the next look; those rows go
     end = fall + 1 + 200
     chunk = int(round(CHUNK_S / rm.dt))
     assert len(short.times) == end
-    assert policy.calls == end < len(ctrl) - chunk
+    assert end <= policy.calls < end + chunk < len(ctrl)
     _assert_prefix(short, full)
 
 

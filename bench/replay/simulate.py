@@ -100,6 +100,7 @@ def run_controls(
         watch.look(k, states[k : k + n, watch.z_col], sd[k : k + n])
         k += n
     wall = time.perf_counter() - t0
+    k = min(k, watch.end(T))  # a look that came after the tail's end: its extra rows go
     return record(rm, states[:k], sd[:k], ctrl[:k], q_ref[:k], wall)
 
 
@@ -135,6 +136,7 @@ def run_policy(
             a = (k - 1) // chunk * chunk
             watch.look(a, states[a:k, watch.z_col], sd[a:k])
     wall = time.perf_counter() - t0
+    k = min(k, watch.end(T))  # a look that came after the tail's end: its extra rows go
     return record(rm, states[:k], sd[:k], ctrl[:k], q_ref[:k], wall)
 
 
