@@ -82,22 +82,19 @@ def run_controls(
     m, d = rm.model, rm.data
     T = len(ctrl)
     t0 = time.perf_counter()
-    if stop_after_fall_s is None:
-        state, sensordata = rollout.rollout(m, d, s0[None], ctrl[None], skip_checks=False)
-        wall = time.perf_counter() - t0
-        states = np.concatenate([s0[None], state[0, :-1]], axis=0)
-        return record(rm, states, sensordata[0], ctrl, q_ref, wall)
     states = np.empty((T + 1, rm.state_size))  # row k: the state before step k (T: after the last)
     sd = np.empty((T, m.nsensordata))
     states[0] = s0
-    watch = FallWatch(rm, s0, stop_after_fall_s)
-    k, warm, chunk = 0, None, max(1, int(round(CHUNK_S / rm.dt)))
+    watch = FallWatch(rm, s0, np.inf if stop_after_fall_s is None else stop_after_fall_s)
+    chunk = T if stop_after_fall_s is None else max(1, int(round(CHUNK_S / rm.dt)))
+    k, warm = 0, None
     while k < watch.end(T):
         n = min(chunk, watch.end(T) - k)
-        st, se = rollout.rollout(m, d, states[k][None], ctrl[None, k : k + n], initial_warmstart=warm)
-        states[k + 1 : k + n + 1], sd[k : k + n] = st[0], se[0]
+        out = {"state": states[None, k + 1 : k + n + 1], "sensordata": sd[None, k : k + n]}  # written in place
+        rollout.rollout(m, d, states[k][None], ctrl[None, k : k + n], initial_warmstart=warm, **out)
         warm = d.qacc_warmstart[None].copy()  # what the next step of one long rollout would start from
-        watch.look(k, states[k : k + n, watch.z_col], sd[k : k + n])
+        if stop_after_fall_s is not None:
+            watch.look(k, states[k : k + n, watch.z_col], sd[k : k + n])
         k += n
     wall = time.perf_counter() - t0
     k = min(k, watch.end(T))  # a look that came after the tail's end: its extra rows go
