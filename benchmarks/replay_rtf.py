@@ -271,10 +271,17 @@ def _hulls(n: int):
 
 VARIANTS = (
     ("as built", lambda spec: None),
+    ("replay sensors off", _disable(mujoco.mjtDisableBit.mjDSBL_SENSOR)),
+    ("every contact off (a bound)", _disable(mujoco.mjtDisableBit.mjDSBL_CONTACT)),
     ("no robot-robot contact", _no_robot_robot),
     ("floor meets the soles only", _floor_soles_only),
     ("iterations 20, ls 10, tolerance 1e-6", _options(iterations=20, ls_iterations=10, tolerance=1e-6)),
+    ("tolerance 1e-6", _options(tolerance=1e-6)),
+    ("CG solver", _options(solver=mujoco.mjtSolver.mjSOL_CG)),
+    ("jacobian dense", _options(jacobian=mujoco.mjtJacobian.mjJAC_DENSE)),
+    ("jacobian sparse", _options(jacobian=mujoco.mjtJacobian.mjJAC_SPARSE)),
     ("multi-point convex contacts off", _disable(mujoco.mjtDisableBit.mjDSBL_MULTICCD)),
+    ("libccd instead of native CCD", _disable(mujoco.mjtDisableBit.mjDSBL_NATIVECCD)),
     ("convex hulls of <= 64 vertices", _hulls(64)),
     ("Euler integrator", _options(integrator=mujoco.mjtIntegrator.mjINT_EULER)),
 )
@@ -290,9 +297,9 @@ def variants(robot, motion, repeats: int) -> None:
     grabbed = {}
     orig = core.run_controls
 
-    def grab(rm, s0, ctrl, q_ref):
+    def grab(rm, s0, ctrl, q_ref, *args):
         grabbed.update(s0=s0, ctrl=ctrl)
-        return orig(rm, s0, ctrl, q_ref)
+        return orig(rm, s0, ctrl, q_ref, *args)
 
     core.run_controls = grab
     try:
