@@ -131,10 +131,7 @@ def replay(
     qpos0 = np.asarray(robot.mj.standing_qpos, dtype=float).copy()
     qpos0[rm.tracked_qadr] = tl.q[0]
     s0 = rm.initial_state(qpos0, qvel0)
-    if cmd.policy is None:
-        tr = run_controls(rm, s0, cmd.ctrl, tl.q, stop_after_fall_s)
-    else:
-        tr = run_policy(rm, s0, cmd.policy, tl.q, stop_after_fall_s)
+    tr = _simulate(rm, s0, cmd, tl.q, stop_after_fall_s)
 
     step = max(1, int(round(1.0 / (hand_rate_hz * dt))))
     rows = np.arange(n_settle, min(n_settle + n_motion + 1, len(tr.times)), step)  # simulated rows only
@@ -172,6 +169,13 @@ def replay(
     metrics["wall_time_s"] = time.perf_counter() - wall0  # control, simulation, metrics, log
     metrics["real_time_factor"] = metrics["sim_time_s"] / metrics["wall_time_s"]
     return ReplayResult(metrics, series, robot.name, written)
+
+
+def _simulate(rm: ReplayModel, s0: np.ndarray, cmd: Any, q_ref: np.ndarray, stop_after_fall_s: float | None) -> Any:
+    """The Trace of the controller's command: open loop (its controls) or closed loop (its policy)."""
+    if cmd.policy is None:
+        return run_controls(rm, s0, cmd.ctrl, q_ref, stop_after_fall_s)
+    return run_policy(rm, s0, cmd.policy, q_ref, stop_after_fall_s)
 
 
 def _plan_zmp_figures(pz: Any, every_s: float) -> dict[str, Any]:

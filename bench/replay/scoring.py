@@ -129,9 +129,24 @@ def score(
     }
     # support-aware margins, everything scored up to the fall, fall time and reason (bench.replayscore)
     metrics.update(rs.score_up_to_fall(rm, tr, settle_steps, motion_steps, z, fall, com_end, max_drop_m))
-    series = ReplaySeries(
+    return metrics, _series(rm, tr, q_sim, zmp, margin, feet, settle_steps, motion_steps, metrics)
+
+
+def _series(
+    rm: ReplayModel,
+    tr: Trace,
+    q_sim: np.ndarray,
+    zmp: np.ndarray,
+    margin: np.ndarray,
+    feet: np.ndarray,
+    settle_steps: int,
+    motion_steps: int,
+    metrics: dict[str, Any],
+) -> ReplaySeries:
+    """The time series of a scored trace (`metrics`: its figures, for the fall)."""
+    return ReplaySeries(
         times=tr.times,
-        joint_names=names,
+        joint_names=rm.layout.tracked_joints,
         q=q_sim,
         q_ref=tr.q_ref,
         tau_demand=tr.tau_demand,
@@ -151,7 +166,6 @@ def score(
         fall_reason=metrics["fall_reason"],
         stopped_after_fall=metrics["stopped_after_fall"],
     )
-    return metrics, series
 
 
 def _hand_error(sim: np.ndarray | None, plan: np.ndarray | None, rows: np.ndarray | None, end: int) -> mt.HandError:
