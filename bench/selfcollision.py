@@ -92,6 +92,9 @@ class SelfCollision:
         self.pair_names = tuple("|".join(sorted((body[a], body[b]))) for a, b in self.pairs)
         self.pair_body = np.unique(np.array(self.pair_names, dtype=object), return_inverse=True)[1].astype(int)
         self.sphere_center, self.sphere_radius = _bounding_spheres(gm)
+        self.capsule_a, self.capsule_b, self.capsule_radius = _bounding_capsules(
+            gm, self.sphere_center, self.sphere_radius
+        )
         self.sphere_local = [
             go.placement.actInv(c) for go, c in zip(gm.geometryObjects, self.sphere_center, strict=True)
         ]
@@ -165,16 +168,20 @@ class SelfCollision:
         return q
 
     def row_bounds(self, q: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-        """[R] bounding-sphere lower bound of pair pairs[r]'s distance at q[r] (batched)."""
+        """[R] lower bound of pair pairs[r]'s distance at q[r] (batched): the larger of the
+        bounding spheres' and the bounding capsules' distances."""
         R, p = joint_placements(self.model, q)
         rows = np.arange(len(q))
-        out = 0.0
+        ends, centres = [], []
         for side in (0, 1):
             g = self.pairs[pairs, side]
             j = self.joint[g]
-            c = p[rows, j] + np.einsum("rij,rj->ri", R[rows, j], self.sphere_center[g])
-            out = c if side == 0 else np.linalg.norm(out - c, axis=1)
-        return out - self.sphere_radius[self.pairs[pairs, 0]] - self.sphere_radius[self.pairs[pairs, 1]]
+            for local, out in ((self.capsule_a, ends), (self.capsule_b, ends), (self.sphere_center, centres)):
+                out.append(p[rows, j] + np.einsum("rij,rj->ri", R[rows, j], local[g]))
+        a, b = self.pairs[pairs, 0], self.pairs[pairs, 1]
+        cap = segment_distance(*ends) - self.capsule_radius[a] - self.capsule_radius[b]
+        sph = np.linalg.norm(centres[0] - centres[1], axis=1) - self.sphere_radius[a] - self.sphere_radius[b]
+        return np.maximum(cap, sph)
 
     def _exact(self, k: int, points: bool = True) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Pair k at the placements in geometry_data: signed distance and (if `points`) witness
@@ -200,7 +207,7 @@ class SelfCollision:
         first, exact distances where they do not clear it)."""
         if self.n_pairs == 0 or len(q) == 0:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
-        rows, pairs = np.nonzero(self.sphere_bounds(q) < below)
+        rows, pairs = np.nonzero(self.lower_bounds(q) < below)
         d, _ = self.row_distances(q[rows], pairs, gradient=False)
         keep = d < below
         return rows[keep], pairs[keep], d[keep]
@@ -214,45 +221,58 @@ class SelfCollision:
         return J[:3] - pin.skew(r) @ J[3:]
 
     # --- many configurations ----------------------------------------------------------------
-    def sphere_bounds(self, q: np.ndarray, chunk: int = 2000) -> np.ndarray:
-        """[T, P] lower bounds of each pair's distance at each row of q [T, nq] (bounding spheres)."""
+    def lower_bounds(self, q: np.ndarray, chunk: int = 500, capsules_below: float = 0.1) -> np.ndarray:
+        """[T, P] lower bounds of each pair's distance at each row of q [T, nq]: the bounding
+        spheres' distance, and where that is under `capsules_below` the larger of it and the
+        bounding capsules' (`_bounding_capsules`; the spheres are cheap, the capsules tight)."""
         R, p = joint_placements(self.model, q)
         a, b = self.pairs[:, 0], self.pairs[:, 1]
-        radii = self.sphere_radius[a] + self.sphere_radius[b]
         out = np.empty((len(q), self.n_pairs))
         for s in range(0, len(q), chunk):
-            c = p[s : s + chunk, self.joint] + np.einsum(
-                "tgij,gj->tgi", R[s : s + chunk, self.joint], self.sphere_center
-            )
-            axes = [np.ascontiguousarray(c[:, :, i].T) for i in range(3)]  # [G, t]: row gathers are copies
-            out[s : s + chunk] = np.sqrt(sum((x[a] - x[b]) ** 2 for x in axes)).T - radii
+            Rs, ps = R[s : s + chunk, self.joint], p[s : s + chunk, self.joint]
+
+            def world(local, Rs=Rs, ps=ps):  # [3, G, t]: per axis, geometry-major (row gathers are copies)
+                return (ps + np.einsum("tgij,gj->tgi", Rs, local)).transpose(2, 1, 0)
+
+            c = world(self.sphere_center)
+            sph = np.sqrt(sum((x[a] - x[b]) ** 2 for x in c)) - (self.sphere_radius[a] + self.sphere_radius[b])[:, None]
+            k, t = np.nonzero(sph < capsules_below)
+            e0, e1 = world(self.capsule_a), world(self.capsule_b)
+            ga, gb = a[k], b[k]
+            cap = _segment_distance_axes(e0[:, ga, t], e1[:, ga, t], e0[:, gb, t], e1[:, gb, t])
+            sph[k, t] = np.maximum(sph[k, t], cap - self.capsule_radius[ga] - self.capsule_radius[gb])
+            out[s : s + chunk] = sph.T
         return out
 
     def check(self, q: np.ndarray, tol: float = 2e-3, window: int = 16) -> SelfCheck:
         """Least signed distance over the rows of q [T, nq] (a motion sampled densely) and every
-        pair, within `tol`, and the share of rows with a penetration (exact).
+        pair, within `tol`, and the share of rows with a penetration (exact). `tol=inf`: the sign
+        only (is any pair closer than 0, and where); the least distance is then that of the
+        evaluated rows, an upper bound where no pair penetrates.
 
         Exact distances are computed only where two lower bounds allow a value below the running
-        minimum (less `tol`) or below 0: the bounding spheres at each row, and the distance at two
-        rows less how far the pair can have moved in between (each joint's change times the
-        longest lever it has on the geometry). Windows of `window` rows are visited by increasing
-        sphere bound and bisected until the bound clears them."""
+        minimum (less `tol`) or below 0: the bounding spheres at the edges of windows of `window`
+        rows, less how far the pair can move in between (`pair_levers`: each joint's change times
+        its longest lever on the two bodies, the joints both hang from left out); then, pair by
+        pair (the closest first) and forward in time through the windows the spheres do not
+        clear, conservative advancement: from an exact distance d at row t, every later row the
+        pair cannot have travelled |d| from (nor below the minimum less tol) is decided without
+        a distance call: clear, or penetrating, with d's sign."""
         if self.n_pairs == 0 or len(q) == 0:
             return SelfCheck(float("inf"), "", -1, 0.0, 0, np.zeros((0, 2), int))
         walk = _Walk(self, q, tol)
         edges = np.unique(np.r_[np.arange(0, len(q), window), len(q) - 1])
-        lb = self.sphere_bounds(q[edges])  # spheres at the window edges, widened by the travel between
+        lb = self.lower_bounds(q[edges])  # spheres at the window edges, widened by the travel between
         if len(edges) == 1:
-            lbw, spans = lb, [(0, 0)]
+            lbw, spans = lb, np.array([[0, 0]])
         else:
-            spans = list(zip(edges[:-1], edges[1:], strict=True))
-            moved = walk.travel(edges[1:]) - walk.travel(edges[:-1])
-            lbw = 0.5 * (lb[:-1] + lb[1:] - moved)
-        order = np.argsort(lbw, axis=None)
-        for w, k in zip(*np.unravel_index(order, lbw.shape), strict=True):
-            if lbw[w, k] >= walk.threshold():
+            spans = np.stack([edges[:-1], edges[1:]], axis=1)
+            lbw = 0.5 * (lb[:-1] + lb[1:] - (walk.cum[edges[1:]] - walk.cum[edges[:-1]]) @ walk.levers.T)
+        low = lbw.min(axis=0)
+        for k in np.argsort(low):
+            if low[k] >= walk.threshold():
                 break
-            walk.interval(int(k), int(spans[w][0]), int(spans[w][1]))
+            walk.pair(int(k), lbw[:, k], spans)
         t, k = walk.where
         return SelfCheck(
             float(walk.best),
@@ -278,30 +298,34 @@ class SelfCollision:
                 j = int(m.parents[j])
         return W
 
+    def pair_levers(self) -> np.ndarray:
+        """[P, nv]: how far pair k's distance can change per radian of joint j (an upper bound):
+        the two bodies' levers, without the joints both hang from (turning one moves the two
+        together, their distance stays: only the joints between them change it)."""
+        if not hasattr(self, "_pair_levers"):
+            W = self.levers()
+            a, b = self.pairs[:, 0], self.pairs[:, 1]
+            common = (W[:, a] > 0) & (W[:, b] > 0)
+            self._pair_levers = np.where(common, 0.0, W[:, a] + W[:, b]).T.copy()
+        return self._pair_levers
+
 
 class _Walk:
     """The exact evaluations of SelfCollision.check: a cache, the running minimum, the bounds."""
 
     def __init__(self, sc: SelfCollision, q: np.ndarray, tol: float):
         self.sc, self.q, self.tol = sc, q, tol
-        step = np.abs(np.diff(q, axis=0)) @ sc.levers()  # [T-1, G] largest displacement per row
-        self.cum = np.vstack([np.zeros(step.shape[1]), np.cumsum(step, axis=0)])  # [T, G]
+        self.levers = sc.pair_levers()  # [P, nv]
+        # cum[t, j]: the path length of joint j up to row t; a pair's travel = cum difference @ levers
+        self.cum = np.vstack([np.zeros(q.shape[1]), np.cumsum(np.abs(np.diff(q, axis=0)), axis=0)])
         self.exact: dict[tuple[int, int], float] = {}
         self.colliding = np.zeros(len(q), bool)
         self.best, self.where, self.calls = np.inf, (-1, -1), 0
         self.row = -1
 
-    def travel(self, rows, k: int | None = None):
-        """How far pair k (every pair if None) can have moved from row 0 to `rows` (cumulative)."""
-        if k is None:
-            c = self.cum[rows]
-            return c[:, self.sc.pairs[:, 0]] + c[:, self.sc.pairs[:, 1]]
-        a, b = self.sc.pairs[k]
-        return self.cum[rows, a] + self.cum[rows, b]
-
     def threshold(self) -> float:
         """Below this a bound leaves something to find: a smaller minimum or a penetration."""
-        return max(self.best - self.tol, 0.0)
+        return 0.0 if self.tol == np.inf else max(self.best - self.tol, 0.0)  # (inf - inf: the sign only)
 
     def distance(self, t: int, k: int) -> float:
         key = (t, k)
@@ -320,24 +344,67 @@ class _Walk:
                 self.best, self.where = v, key
         return self.exact[key]
 
-    def interval(self, k: int, i0: int, i1: int) -> None:
-        """Rows i0..i1 of pair k: bisected until the travel bound clears every part."""
-        cum, (ga, gb) = self.cum, self.sc.pairs[k]
-        stack = [(i0, i1)]
-        while stack:
-            a, b = stack.pop()
-            da, db = self.distance(a, k), self.distance(b, k)
-            if b - a <= 1:
-                continue
-            moved = cum[b, ga] + cum[b, gb] - cum[a, ga] - cum[a, gb]
-            lower = 0.5 * (da + db - moved)
-            if 0.5 * (da + db + moved) < 0:  # an upper bound: every row in between penetrates
-                self.colliding[a : b + 1] = True
-            need_sign = lower < 0 and not self.colliding[a + 1 : b].all()
-            if not need_sign and lower >= self.best - self.tol:
-                continue
-            mid = (a + b) // 2
-            stack += [(a, mid), (mid, b)]
+    def pair(self, k: int, lbw: np.ndarray, spans: np.ndarray) -> None:
+        """Pair k through the windows whose bound `lbw` [W] leaves something to find (at the
+        threshold of now: it only falls, so this visits at least what is needed), in time order;
+        runs of such windows are advanced through as one."""
+        travel = self.cum @ self.levers[k]  # [T] non-decreasing: the pair's path length
+        flag = np.r_[False, lbw < self.threshold(), False]
+        starts = np.flatnonzero(flag[1:] & ~flag[:-1])
+        ends = np.flatnonzero(flag[:-1] & ~flag[1:]) - 1
+        for w, e in zip(starts.tolist(), ends.tolist(), strict=True):
+            self._advance(k, travel, int(spans[w, 0]), int(spans[e, 1]))
+
+    def _advance(self, k: int, travel: np.ndarray, t: int, end: int) -> None:
+        """Rows t..end of pair k by conservative advancement (see SelfCollision.check)."""
+        while t <= end:
+            d = self.distance(t, k)
+            margin = min(abs(d), d - (self.best - self.tol))  # inf - inf cannot occur: best <= d
+            nxt = max(t + 1, int(np.searchsorted(travel, travel[t] + margin, side="right")))
+            if d < 0:
+                self.colliding[t + 1 : min(nxt, end + 1)] = True  # no row in reach gets back to 0
+            t = nxt
+
+
+class DistanceBounds:
+    """Lower bounds of every pair's distance at N configurations that move a little at a time
+    (a separation's iterations): the bounding spheres, or the exact distance where it was
+    computed less how far the pair can have moved since (`pair_levers`), whichever is larger.
+    A configuration that hardly moved keeps its exact distances as bounds: only the pairs near
+    the threshold are computed again."""
+
+    def __init__(self, col: SelfCollision, q: np.ndarray):
+        self.col = col
+        self.q = np.array(q, float)
+        self.lower = col.lower_bounds(self.q)  # [N, P]
+        self.known = np.zeros(self.lower.shape, bool)  # lower is the exact distance at q
+        self.calls = 0
+
+    def move(self, rows: np.ndarray, q: np.ndarray) -> None:
+        """Configurations `rows` are now q [len(rows), nq]."""
+        rows = np.asarray(rows, int)
+        if not len(rows):
+            return
+        change = np.abs(q - self.q[rows])
+        moved = change.max(axis=1) > 0
+        rows, q, change = rows[moved], q[moved], change[moved]
+        self.lower[rows] = np.maximum(self.lower[rows] - change @ self.col.pair_levers().T, self.col.lower_bounds(q))
+        self.known[rows] = False
+        self.q[rows] = q
+
+    def below(self, rows: np.ndarray, below: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(row, pair, distance) of every pair of configurations `rows` closer than `below` (exact)."""
+        sub = self.lower[rows]
+        r, k = np.nonzero(sub < below)
+        todo = ~self.known[rows[r], k]
+        d = sub[r, k]
+        if todo.any():
+            d[todo], _ = self.col.row_distances(self.q[rows[r[todo]]], k[todo], gradient=False)
+            self.calls += int(todo.sum())
+            self.lower[rows[r[todo]], k[todo]] = d[todo]
+            self.known[rows[r[todo]], k[todo]] = True
+        keep = d < below
+        return rows[r[keep]], k[keep], d[keep]
 
 
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
@@ -381,6 +448,92 @@ def _unit_normal(res, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
         return n / norm
     diff = p2 - p1
     return diff / max(np.linalg.norm(diff), 1e-12)
+
+
+def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Distance between segments [a0, a1] and [b0, b1] (arrays [..., 3], batched): the clamped
+    closest points (Ericson, Real-Time Collision Detection, 5.1.9), zero-length segments too."""
+    return _segment_distance_axes(*(np.moveaxis(x, -1, 0) for x in (a0, a1, b0, b1)))
+
+
+def _segment_distance_axes(a0, a1, b0, b1) -> np.ndarray:
+    """segment_distance on arrays [3, ...] (axis first: three plain products, no einsum)."""
+
+    def dot(x, y):
+        return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+
+    d1, d2, r = a1 - a0, b1 - b0, a0 - b0
+    a, e, b, c, f = dot(d1, d1), dot(d2, d2), dot(d1, d2), dot(d1, r), dot(d2, r)
+    eps = 1e-12
+    a_ok, e_ok = a > eps, e > eps
+    a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    ok = denom > eps * np.maximum(a * e, eps)
+    s = np.where(ok, np.clip((b * f - c * e) / np.where(ok, denom, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e_safe
+    s = np.where(t < 0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1, np.clip((b - c) / a_safe, 0.0, 1.0), s))
+    s = np.where(a_ok, np.where(e_ok, s, np.clip(-c / a_safe, 0.0, 1.0)), 0.0)
+    t = np.where(a_ok, np.clip(t, 0.0, 1.0), np.where(e_ok, np.clip(f / e_safe, 0.0, 1.0), 0.0))
+    t = np.where(e_ok, t, 0.0)
+    return np.sqrt(sum((r[i] + s * d1[i] - t * d2[i]) ** 2 for i in range(3)))
+
+
+def _bounding_capsules(gm: pin.GeometryModel, centers: np.ndarray, radii: np.ndarray):
+    """A capsule around each geometry, in its parent joint's frame: ends a, b [G, 3], radius [G].
+    The axis is the principal axis of the points (hull vertices, a box's corners) that gives the
+    least volume, the radius the largest distance of a point from it, the segment the shortest
+    that keeps every point inside; a convex set whose vertices are inside lies inside, so its
+    distance bounds the hull's from below. A geometry with no points, or where the capsule is
+    no smaller than the bounding sphere, keeps the sphere (a capsule of length 0)."""
+    A, B, rad = centers.copy(), centers.copy(), radii.copy()
+    for i, go in enumerate(gm.geometryObjects):
+        g = go.geometry
+        if type(g).__name__ == "Sphere":  # the sphere itself (its AABB's is sqrt(3) x larger)
+            A[i] = B[i] = go.placement.translation
+            rad[i] = float(g.radius)
+            continue
+        pts = _points(g)
+        if pts is None:
+            continue
+        inflate = float(g.getSweptSphereRadius()) if hasattr(g, "getSweptSphereRadius") else 0.0
+        best = None
+        c = pts.mean(axis=0)
+        for u in np.linalg.svd(pts - c, full_matrices=False)[2]:
+            t = (pts - c) @ u
+            rho = np.linalg.norm((pts - c) - t[:, None] * u, axis=1)
+            r = float(rho.max()) + 1e-6
+            slack = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
+            lo, hi = float(np.max(t - slack)), float(np.min(t + slack))  # segment [lo_end, hi_end]
+            t0, t1 = (hi, lo) if hi <= lo else ((lo + hi) / 2, (lo + hi) / 2)
+            # (t0 <= t1: the segment; otherwise one point in between covers every point)
+            vol = np.pi * r * r * max(t1 - t0, 0.0) + 4.0 / 3.0 * np.pi * r**3
+            if best is None or vol < best[0]:
+                best = (vol, c + t0 * u, c + t1 * u, r)
+        vol, a, b, r = best
+        r += inflate
+        if vol >= 4.0 / 3.0 * np.pi * radii[i] ** 3 or r >= radii[i]:
+            continue
+        A[i], B[i], rad[i] = go.placement.act(a), go.placement.act(b), r
+    return A, B, rad
+
+
+def _points(geom) -> np.ndarray | None:
+    """[n, 3] points whose convex hull holds the geometry (a hull's vertices, a box's corners, a
+    cylinder's two end polygons drawn round its end circles), in its own frame; None where not known."""
+    name = type(geom).__name__
+    if hasattr(geom, "points") and name.startswith("Convex"):
+        pts = np.asarray(geom.points(), float)
+        return pts if len(pts) else None
+    if name == "Box":
+        h = np.asarray(geom.halfSide, float)
+        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    if name == "Cylinder":
+        # the capsule around a cylinder: axis z, radius r, the segment its two end discs' centres
+        r, h = float(geom.radius), float(geom.halfLength)
+        ang = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
+        ring = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(ang)], axis=1) / np.cos(np.pi / 64)
+        return np.concatenate([ring + [0, 0, -h], ring + [0, 0, h]])
+    return None
 
 
 def _bounding_spheres(gm: pin.GeometryModel) -> tuple[np.ndarray, np.ndarray]:

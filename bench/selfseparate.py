@@ -34,7 +34,7 @@ import pinocchio as pin
 from scipy.ndimage import gaussian_filter1d
 
 from bench.problem import Problem
-from bench.selfcollision import SelfCollision
+from bench.selfcollision import DistanceBounds, SelfCollision
 
 SEPARATE_ITERATIONS = 12
 SEPARATE_RATE_HZ = 30.0  # frames separated at about this rate, the correction interpolated between
@@ -61,20 +61,26 @@ def separate_frames(
     hi: np.ndarray,
     weight: np.ndarray,
     iterations: int = SEPARATE_ITERATIONS,
+    bounds: DistanceBounds | None = None,
 ) -> Separated:
     """Each row of q [N, J] moved the least (metric diag(weight)) so that every pair k is at least
-    target[k] apart, within [lo, hi]."""
+    target[k] apart, within [lo, hi]. `bounds`: the distance bounds of earlier configurations of
+    these rows (moved to q here), so that pairs known to be clear are not computed again."""
     q = np.clip(np.asarray(q, float), lo, hi)
     q0 = q.copy()
+    if bounds is None:
+        bounds = DistanceBounds(col, q)
+    else:
+        bounds.move(np.arange(len(q)), q)
+    calls0 = bounds.calls
     todo = np.arange(len(q))
     calls, worst = 0, 0.0
     winv = 1.0 / np.asarray(weight, float)
     below = float(target.max()) if len(target) else 0.0
     for _ in range(iterations):
-        rows, pairs, d = col.screen(q[todo], below)
-        calls += len(rows)
+        rows, pairs, d = bounds.below(todo, below)
         bad = d < target[pairs] - 1e-4
-        rows, pairs = todo[rows[bad]], pairs[bad]
+        rows, pairs = rows[bad], pairs[bad]
         worst = float((d[bad] - target[pairs]).min(initial=0.0))
         if not len(rows):
             worst = 0.0
@@ -88,7 +94,9 @@ def separate_frames(
             dq = GW.T @ np.linalg.solve(GW @ G.T + DAMPING * np.eye(len(r)), r)
             q[f] = np.clip(q[f] + np.clip(dq, -0.2, 0.2), lo, hi)
         todo = np.unique(rows)
+        bounds.move(todo, q[todo])
     moved = np.abs(q - q0).max(axis=1) > 0
+    calls += bounds.calls - calls0
     return Separated(q, int(moved.sum()), float(np.abs(q - q0).max(initial=0.0)), worst, calls)
 
 
@@ -113,8 +121,12 @@ def separate_smoothly(
     dq = np.zeros_like(sub)
     calls = 0
     sigma = SMOOTH_S * fps / stride
+    bounds = None  # kept from pass to pass: the smoothing moves most frames only a little
     for p in range(SMOOTH_PASSES + 1):
-        sep = separate_frames(col, np.clip(sub + dq, lo, hi), target, lo, hi, weight)
+        start = np.clip(sub + dq, lo, hi)
+        if bounds is None:
+            bounds = DistanceBounds(col, start)
+        sep = separate_frames(col, start, target, lo, hi, weight, bounds=bounds)
         calls += sep.exact_calls
         dq = sep.q - sub
         if p < SMOOTH_PASSES and len(dq) > 1:

@@ -252,9 +252,8 @@ class _Solver:
         self.col_q = self.col_d = None  # the last exact distances (reset with the rows)
         if self.collision is not None and len(self.col_t):
             # per pair, how far its two bodies move per radian of each joint (an upper bound)
-            lev = self.collision.levers()  # [nv, G]
             uniq, self.col_lever_row = np.unique(self.col_pair, return_inverse=True)
-            self.col_levers = (lev[:, self.collision.pairs[uniq, 0]] + lev[:, self.collision.pairs[uniq, 1]]).T
+            self.col_levers = self.collision.pair_levers()[uniq]
         return order
 
     @property
@@ -525,9 +524,9 @@ class _Solver:
         grad += cb.matrices[0].T @ ((-rho * ph_c / COL_SCALE)[:, None] * dgrad)
         rows = np.flatnonzero(shifted > -self.cfg.collision_near_m / COL_SCALE)
         if len(rows):
-            G = (dgrad[rows][:, None, :] * cb.b[rows][:, :, None]).reshape(len(rows), -1) * (np.sqrt(rho) / COL_SCALE)
-            iv, blk = bspline.grouped_products_compact(cb.span[rows], G, G)
-            self.band.add(ab, blk, "rasb", iv)
+            # a row's Gauss-Newton term is kron(b b^T, g g^T) (g = d's gradient): the sparse kron path
+            gr = dgrad[rows] * (np.sqrt(rho) / COL_SCALE)
+            self.band.add_kron(ab, cb.span[rows], cb.b[rows], gr[:, :, None] * gr[:, None, :])
 
     def constraints(self, x, tau, v_coef):
         """G of eq. (11), normalised: each row <= 0 is feasible. (tau at the constraint samples, qd's
