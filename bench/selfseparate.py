@@ -9,10 +9,13 @@ correction, so a frame clear of every pair by the target is not touched and the 
 continuously from zero where a pair comes close: no step appears between frames.
 
 Per frame: Gauss-Newton on the active rows d_k(q) >= target_k (the pairs under their target),
-least-norm steps in the metric of the rest posture's joint inertias (M_jj: the waist, which
-carries the whole torso, moves less than a wrist), clipped to the joint bounds; repeated while a
-pair is under its target (a step that pushes another pair in is seen in the next round, which
-screens every pair again, for the frames that moved). The keypoint targets of a moved frame are
+least-norm steps in the joint RMSE's own metric (the plan tracks the separated q_c, so its
+fidelity is the separation's; the rest posture's joint inertias as the metric, tried first, moved
+the light distal joints by many radians and cost more), clipped to the joint bounds; repeated
+while a pair is under its target (a step that pushes another pair in is seen in the next round,
+which screens the pairs again, for the frames that moved; the exact distances of the last round,
+less how far the pair can have moved since, spare most distance calls: bench.selfcollision's
+DistanceBounds). The keypoint targets of a moved frame are
 the moved posture's own (its forward kinematics): the human's hand sits where the robot's thigh
 is, and a target kept there (even shifted by the hands' displacement) pulled alm's plan 80 mm
 back into the body (Talos, punch) although the reference was clear. The
@@ -138,12 +141,17 @@ def separate_smoothly(
     return Separated(out, int((change.max(axis=1) > 0).sum()), float(change.max(initial=0.0)), sep.worst_m, calls)
 
 
-def separated_problem(problem: Problem, col: SelfCollision, target: np.ndarray) -> tuple[Problem, dict]:
+def separated_problem(
+    problem: Problem, col: SelfCollision, target: np.ndarray, weight: np.ndarray | None = None
+) -> tuple[Problem, dict]:
     """`problem` with q_c made collision-free (separate_frames, clipped to the bounds) and the
-    keypoint targets of the moved frames from the moved postures; and a log of what changed."""
+    keypoint targets of the moved frames from the moved postures; and a log of what changed.
+    `weight` [J]: the metric of the least correction; default the unit metric, the joint RMSE's
+    own (the plan tracks the separated q_c, so its fidelity is about the separation's: measured
+    on the first 6 s of 5 public clips, the rest postures' joint inertias as the metric cost
+    1.07-3.5x alm's joint RMSE, the unit metric 0.81-3.3x, at the same solve time)."""
     lim = problem.limits
-    model = problem.model
-    weight = np.maximum(np.diag(pin.crba(model, model.createData(), problem.q_start)), 1e-3)
+    weight = np.ones(problem.n_joints) if weight is None else np.asarray(weight, float)
     sep = separate_smoothly(col, problem.q_ref, problem.fps, target, lim.q_min, lim.q_max, weight)
     log = {
         "frames": problem.n_frames,

@@ -61,6 +61,7 @@ from methods import MethodResult
 CERTIFY_TOL = RATIO_TOL  # plan ratios the certification accepts (CONTRACT: +0.5 %, bench.verdict)
 CERTIFY_Q_TOL = POSITION_TOL_RAD  # rad
 COL_SCALE = 0.01  # m: self-collision rows (d_min - d) / COL_SCALE, so 1 = a centimetre
+MAX_RESTARTS = 2  # solves started again from the initial guess after a deep self-penetration (_refine)
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,7 @@ class Config:
     # with the constraint: q_c's frames first moved out of collision (bench.selfseparate) to
     # d_min + this, so the solve starts feasible and tracks a reference it can reach
     separate_reference: bool = True
-    separate_margin_m: float = 0.005
+    separate_margin_m: float = 0.003  # (5 mm: 1.07-3.5x alm's joint RMSE on 5 clips, 3 mm: 1.0-3.0x; 0: 6-80x the time)
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -701,7 +702,7 @@ def _certify(problem: Problem, motion: Motion, rate_hz: float, collision=None) -
     res["passed"] = res["limits_passed"]
     if collision is not None:
         t = sample_times(motion, rate_hz)
-        sc = collision.check(motion.sample(t).q, tol=5e-3)  # the sign matters here, not the last mm
+        sc = collision.check(motion.sample(t).q, tol=np.inf)  # the sign only: the plan check reports the minimum
         res["min_self_distance_m"] = sc.min_distance_m
         res["min_self_distance_pair"] = sc.pair
         res["self_collision_fraction"] = sc.colliding_fraction
@@ -987,6 +988,7 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
     outer_log: list = []
     refinements: list = []
     inner_total = 0
+    restarts = 0
     for ref in range(cfg.max_refinements + 1):
         outcome = _alm(solver, x, lam, rho, cfg, outer_log, ref)
         x, lam, rho = outcome.x, outcome.lam, outcome.rho
@@ -1025,6 +1027,13 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
             break
         lam = _warm_start(solver, lam, new_times, new_rows)
         rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
+        if new_rows and restarts < MAX_RESTARTS and cert["min_self_distance_m"] < -cfg.d_min_m:
+            # bodies that had no rows went deep into each other (the limits pulled the arms off
+            # the reference): from there the rows' normals point both ways and the solve does
+            # not come out; start again from the initial guess with the rows in place
+            restarts += 1
+            x, lam, rho = ax.x.copy(), tuple(np.zeros_like(v) for v in lam), cfg.sigma0
+            refinements[-1]["restarted"] = True
     return _Refined(x, lam, rho, spl, cert, chk, inner_total, outer_log, refinements)
 
 
