@@ -8,7 +8,10 @@ constraint d_ij >= d_min (plan check at 1 kHz, MuJoCo replay), fidelity and solv
 One row per clip x robot x variant: status, plan min_self_distance_m (pair), self_collision_fraction,
 joint RMSE (time-normalised, the plan check's fidelity), solve time (CPU s), the plan check's
 own time (CPU ms per motion-second), and with the replay its robot-robot contact steps over 1 mm and deepest
-penetration, fell. Ratios alm+constraint / alm are printed under the table. `--seconds N` keeps
+penetration, fell; for alm with the constraint also the joint RMSE against q_c of the separated
+reference it tracks (ref_sep_rmse) and of q_c separated to d_min alone (floor_rmse: near the
+least a plan that keeps d_min can deviate). Ratios alm+constraint / alm (and floor_rmse / alm's
+RMSE) are printed under the table. `--seconds N` keeps
 the first N s of each clip (a cheap subset). Times are CPU time (the machine may be shared).
 """
 
@@ -28,6 +31,7 @@ from bench.clips import find_clips, load_clip  # noqa: E402
 from bench.plancheck import check_plan, fidelity  # noqa: E402
 from bench.reference import build_problem  # noqa: E402
 from bench.robots import load_robot  # noqa: E402
+from bench.selfseparate import separate_smoothly  # noqa: E402
 from methods import get, make_config  # noqa: E402
 
 VARIANTS = (
@@ -56,6 +60,8 @@ def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> 
         "solve_s": solve,
         "check_ms_per_s": check_ms,
     }
+    if "self_collision=true" in overrides and problem.collision is not None:
+        row.update(_floor(problem, make_config(m, overrides)))
     if replay:
         from bench.replay import replay as run_replay
 
@@ -71,6 +77,22 @@ def run_one(problem, robot, method: str, overrides: list[str], replay: bool) -> 
         row["pen_max_mm"] = 1000 * sim.get("self_penetration_max_m", float("nan"))
         row["fell"] = sim.get("fell")
     return row
+
+
+def _floor(problem, cfg) -> dict:
+    """How much of the fidelity the separation costs: the joint RMSE against q_c of the
+    separated q_c that alm tracks (clearance d_min + separate_margin_m) and of q_c separated to
+    d_min alone (the least per-frame change in the RMSE's own metric that keeps d_min, smoothed
+    like alm's: near the floor of what a plan keeping d_min can reach where q_c goes through the
+    body)."""
+    col, lim = problem.collision, problem.limits
+    rmse = {}
+    for key, margin in (("ref_sep_rmse", cfg.separate_margin_m), ("floor_rmse", 0.0)):
+        target = np.minimum(col.clearance(cfg.d_min_m) + margin, 0.75 * np.maximum(col.rest_distance, 0.0))
+        unit = np.ones(problem.n_joints)
+        sep = separate_smoothly(col, problem.q_ref, problem.fps, target, lim.q_min, lim.q_max, unit)
+        rmse[key] = float(np.sqrt(np.mean((sep.q - problem.q_ref) ** 2)))
+    return rmse
 
 
 def main() -> None:
@@ -112,7 +134,8 @@ def _ratios(rows: list[dict]) -> None:
         b = base.get((r["clip"], r["robot"]))
         if r["variant"] == "alm+sc" and b is not None and "rmse" in r and "rmse" in b:
             rmse, solve = r["rmse"] / b["rmse"], r["solve_s"] / b["solve_s"]
-            print(f"{r['clip']} {r['robot']}: rmse x{rmse:.3f}, solve time x{solve:.2f}")
+            floor = f", floor x{r['floor_rmse'] / b['rmse']:.3f}" if "floor_rmse" in r else ""
+            print(f"{r['clip']} {r['robot']}: rmse x{rmse:.3f}, solve time x{solve:.2f}{floor}")
 
 
 if __name__ == "__main__":

@@ -209,3 +209,79 @@ def test_alm_plan_of_a_walking_clip_is_collision_free(clips_dir):
     assert p.collision.distances(q[0]).distance.min() >= 0 and p.collision.distances(q[1]).distance.min() >= 0
     # the arms kept off the thighs cost fidelity: 1.67x here when written (the issue asks <= 1.1x)
     assert fidelity(p, res.motion).joint_rmse_rad < 2.0 * fidelity(p, free.motion).joint_rmse_rad
+
+
+# --- the bounds that spare exact distances ---------------------------------------------------------
+def test_segment_distance_is_the_sampled_minimum():
+    """Closest points of two segments (batched, zero-length and parallel ones too) against the least
+    distance over a fine sampling of both."""
+    rng = np.random.default_rng(5)
+    a0, a1, b0, b1 = (rng.standard_normal((60, 3)) for _ in range(4))
+    a1[:20] = a0[:20]  # points
+    b1[10:30] = b0[10:30]
+    b1[30:50] = b0[30:50] + 0.7 * (a1[30:50] - a0[30:50])  # parallel
+    got = sc.segment_distance(a0, a1, b0, b1)
+    s = np.linspace(0.0, 1.0, 201)[:, None]
+    sampled = np.array(
+        [
+            np.linalg.norm((p + s * (q - p))[:, None] - (u + s * (v - u))[None], axis=-1).min()
+            for p, q, u, v in zip(a0, a1, b0, b1, strict=True)
+        ]
+    )
+    assert np.all(got <= sampled + 1e-12) and np.all(got >= sampled - 2e-2) and np.mean(sampled - got) < 3e-3
+
+
+def test_bounds_are_below_the_exact_distance(g1):
+    """The bounding spheres and capsules never claim more room than the convex hulls have: every
+    pair's bound is at most its exact distance where apart, and negative where the hulls overlap;
+    the capsules are tighter than the spheres."""
+    robot, col = g1
+    rng = np.random.default_rng(6)
+    q = np.stack([_near_posture(robot, rng) for _ in range(12)])
+    exact = np.array([col.distances(x).distance for x in q])
+    lb = col.lower_bounds(q, capsules_below=np.inf)
+    rb = col.row_bounds(np.repeat(q, col.n_pairs, axis=0), np.tile(np.arange(col.n_pairs), len(q))).reshape(lb.shape)
+    for bound in (lb, rb):
+        apart = exact >= 0
+        assert np.all(bound[apart] <= exact[apart] + 1e-6)
+        assert np.all(bound[~apart] < 1e-9) and (~apart).sum() > 5
+    near = exact < 0.05
+    sphere = col.lower_bounds(q, capsules_below=-np.inf)  # the spheres alone
+    assert np.mean(exact[near] - lb[near]) < 0.6 * np.mean(exact[near] - sphere[near])
+
+
+def test_pair_levers_bound_how_far_a_distance_moves(g1):
+    """|d(q + dq) - d(q)| <= |dq| . levers for every pair, steps in the joints both bodies hang from
+    (left out of the levers) included: they move the pair rigidly."""
+    robot, col = g1
+    rng = np.random.default_rng(7)
+    L = col.pair_levers()
+    q = _near_posture(robot, rng)
+    d0 = col.distances(q).distance
+    apart = d0 > 0.005  # EPA's depths are not a smooth function: the bound is for distances
+    for _ in range(6):
+        dq = 0.03 * rng.standard_normal(len(q))
+        d1 = col.distances(q + dq).distance
+        assert np.all(np.abs(d1 - d0)[apart] <= np.abs(dq) @ L.T[:, apart] + 1e-7)
+    waist = [i for i, n in enumerate(robot.upper_joint_names) if "waist" in n or "torso" in n]
+    assert waist and np.any(L[:, waist] == 0.0)  # e.g. hand against torso: the waist carries both
+
+
+def test_sign_only_check_and_moving_bounds(g1):
+    """check(tol=inf) finds the same penetrating share as every pair at every sample; DistanceBounds
+    after a move returns exactly the pairs closer than the threshold (exact)."""
+    robot, col = g1
+    t = np.linspace(0.0, 1.0, 120)
+    q0, q1 = robot.upper_rest_q, _near_posture(robot, np.random.default_rng(3))
+    q = q0 + (q1 - q0) * (0.5 - 0.5 * np.cos(2 * np.pi * t))[:, None]
+    brute = np.array([col.distances(x).distance for x in q])
+    got = col.check(q, tol=np.inf)
+    assert got.colliding_fraction == pytest.approx(np.mean(brute.min(axis=1) < 0), abs=1e-9)
+    assert got.min_distance_m < 0 and got.narrow_calls < 0.1 * brute.size
+    bounds = sc.DistanceBounds(col, q[::10])
+    bounds.below(np.arange(len(q[::10])), 0.02)
+    bounds.move(np.arange(len(q[5::10])), q[5::10])
+    rows, pairs, d = bounds.below(np.arange(len(q[5::10])), 0.02)
+    want = np.argwhere(brute[5::10] < 0.02)
+    assert sorted(zip(rows.tolist(), pairs.tolist(), strict=True)) == sorted(map(tuple, want.tolist()))
+    assert np.allclose(d, brute[5::10][rows, pairs], atol=1e-9)
