@@ -13,8 +13,12 @@ them (same or neighbouring group, touching at the standing posture, the robot TO
 `pairs` the geometry pairs of it whose relative placement the upper-body joints change (the
 others, e.g. thigh against thigh, stand still in every plan).
 
-Distances: bounding spheres first (a lower bound of the distance, vectorised over samples), then
-coal's GJK/EPA on the pairs the spheres cannot clear. Gradient of d = n . (p2 - p1) (n the unit
+Distances: bounds first (vectorised over samples: bounding spheres, and bounding capsules fitted
+to the hulls' vertices where the spheres come close; both below the hulls' distance), then coal's
+GJK/EPA on the pairs the bounds cannot clear. Between configurations a distance changes by at most
+each joint's change times its lever on the pair (`pair_levers`: the joints both bodies hang from
+move them together and are left out), which lets a dense check (`check`: conservative advancement)
+and a separation's rounds (`DistanceBounds`) skip most exact calls. Gradient of d = n . (p2 - p1) (n the unit
 normal from body 1 to body 2, p1, p2 the witness points): n^T (J_2(p2) - J_1(p1)), J the
 translational Jacobians of the witness points (frame Jacobians, LOCAL_WORLD_ALIGNED, shifted to
 the points); tests/test_selfcollision.py checks it against finite differences.

@@ -22,11 +22,14 @@
    the problem's collision model (bench.selfcollision), rows d_ij(q(t)) >= d_min (1 cm, or half
    a pair's gap at rest where that is smaller) for the pairs that come within d_min + 2 cm of
    each other, on a one-per-knot grid over 0.2 s windows around where they do; analytic
-   gradients from the witness points and frame Jacobians; only the rows the sphere or travel
-   bounds cannot clear are computed exactly. Certification also asks for no penetration at
-   1 kHz; penetrations found there become rows. Before all that, q_c's frames and the rest
-   postures are moved out of collision (bench.selfseparate: the least correction, smoothed, with
-   the keypoint targets of the moved frames from the moved postures), so the solve starts
+   gradients from the witness points and frame Jacobians; only the rows the sphere, capsule or
+   travel bounds cannot clear are computed exactly. Certification also asks for no penetration at
+   1 kHz; penetrations found there become rows, and a solve whose bodies went deeper into each
+   other than d_min (bodies with no rows yet, pulled together by the limits) starts again from
+   the initial guess with those rows in place (from deep inside, the rows' normals disagree).
+   Before all that, q_c's frames and the rest postures are moved out of collision
+   (bench.selfseparate: the least correction in the joint RMSE's metric, smoothed, with the
+   keypoint targets of the moved frames from the moved postures), so the solve starts
    feasible and tracks a reference it can reach (without it, 5 of 8 measured runs ended
    not_converged: the objective pulled the arms into the thighs against the rows).
 """
@@ -97,10 +100,10 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
-    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default: with the
-    # separated reference every measured run (first 6 s of the public clips) is ok and clear at 1 kHz,
-    # but at 2.7-92x the unconstrained solve time (issue 16: <= 2x); the plan check reports
-    # self-collision for every plan either way.
+    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default: on the
+    # first 6 s of the 24 public clip x robot cases every plan is ok and clear at 1 kHz, but at
+    # 0.3-15x the unconstrained solve time (median 3.5x, 2.3x summed; issue 16: <= 2x); the plan
+    # check reports self-collision for every plan either way.
     self_collision: bool = False
     d_min_m: float = 0.01  # least distance the solver keeps between two bodies
     collision_screen_m: float = 0.02  # pairs within d_min + this at a collision-grid sample get rows
