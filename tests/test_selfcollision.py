@@ -207,8 +207,9 @@ def test_alm_plan_of_a_walking_clip_is_collision_free(clips_dir):
     assert sep["moved_frames"] > 0 and sep["worst_left_m"] >= -1e-4
     q = res.motion.sample(np.array([res.motion.t_start, res.motion.t_end])).q
     assert p.collision.distances(q[0]).distance.min() >= 0 and p.collision.distances(q[1]).distance.min() >= 0
-    # the arms kept off the thighs cost fidelity: 1.67x here when written (the issue asks <= 1.1x)
-    assert fidelity(p, res.motion).joint_rmse_rad < 2.0 * fidelity(p, free.motion).joint_rmse_rad
+    # the issue's bound on fidelity (<= 1.1x unconstrained alm's joint RMSE): 0.76x when written
+    # (1.67x with the inertia-weighted, 5 mm separation before it)
+    assert fidelity(p, res.motion).joint_rmse_rad <= 1.1 * fidelity(p, free.motion).joint_rmse_rad
 
 
 # --- the bounds that spare exact distances ---------------------------------------------------------
