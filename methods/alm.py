@@ -322,10 +322,11 @@ class _Solver:
         t = np.round(np.asarray(self_check["times"]) / 0.005) * 0.005
         return self.screen_collisions(x, t, self_check["pairs"])
 
-    def collision_distances(self, C, lam_c, need_grad: bool):
+    def collision_distances(self, C, lam_c, need_grad: bool, rho: float = np.inf):
         """Signed distance [R] of each collision row and its gradient wrt q at the row [R, J].
-        Rows whose bounding spheres are farther than collision_near_m past their clearance and
-        whose multiplier is 0 add nothing to the merit: the sphere bound stands in for d there."""
+        A row whose lower bound is farther past its clearance than collision_near_m + its
+        multiplier's shift (lambda / rho, in metres) adds nothing to the merit, its gradient or
+        the multiplier update (max(0, g + lambda / rho) = 0 either way): the bound stands in for d."""
         if self.n_col == 0:
             return np.zeros(0), (np.zeros((0, self.J)) if need_grad else None)
         q = bspline.evaluate(self.colb, C)
@@ -334,9 +335,10 @@ class _Solver:
         if self.col_q is None:
             dist = self.collision.row_bounds(q, self.col_pair)
         else:
-            moved = np.abs(q - self.col_q) @ self.col_levers.T
-            dist = self.col_d - moved[np.arange(self.n_col), self.col_lever_row]
-        exact = np.flatnonzero((dist < self.clearance[self.col_pair] + self.cfg.collision_near_m) | (lam_c > 0))
+            moved = np.einsum("rj,rj->r", np.abs(q - self.col_q), self.col_levers[self.col_lever_row])
+            dist = self.col_d - moved
+        reach = self.clearance[self.col_pair] + self.cfg.collision_near_m + COL_SCALE * lam_c / rho
+        exact = np.flatnonzero(dist < reach)
         grad = np.zeros((self.n_col, self.J)) if need_grad else None
         self.stats["collision_distances"] += len(exact)
         d, g = self.collision.row_distances(q[exact], self.col_pair[exact], need_grad)
@@ -459,7 +461,7 @@ class _Solver:
         rq = qf - self.p.q_ref
         rp = (P - self.p.keypoints_ref).reshape(len(qf), -1)
         lam = self.full_multipliers(lam)
-        dist, dgrad = self.collision_distances(C, lam[3], need_grad)
+        dist, dgrad = self.collision_distances(C, lam[3], need_grad, rho)
         g = (
             *self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0)),
             (self.clearance[self.col_pair] - dist) / COL_SCALE,
