@@ -22,11 +22,14 @@
    the problem's collision model (bench.selfcollision), rows d_ij(q(t)) >= d_min (1 cm, or half
    a pair's gap at rest where that is smaller) for the pairs that come within d_min + 2 cm of
    each other, on a one-per-knot grid over 0.2 s windows around where they do; analytic
-   gradients from the witness points and frame Jacobians; only the rows the sphere or travel
-   bounds cannot clear are computed exactly. Certification also asks for no penetration at
-   1 kHz; penetrations found there become rows. Before all that, q_c's frames and the rest
-   postures are moved out of collision (bench.selfseparate: the least correction, smoothed, with
-   the keypoint targets of the moved frames from the moved postures), so the solve starts
+   gradients from the witness points and frame Jacobians; only the rows the sphere, capsule or
+   travel bounds cannot clear are computed exactly. Certification also asks for no penetration at
+   1 kHz; penetrations found there become rows, and a solve whose bodies went deeper into each
+   other than d_min (bodies with no rows yet, pulled together by the limits) starts again from
+   the initial guess with those rows in place (from deep inside, the rows' normals disagree).
+   Before all that, q_c's frames and the rest postures are moved out of collision
+   (bench.selfseparate: the least correction in the joint RMSE's metric, smoothed, with the
+   keypoint targets of the moved frames from the moved postures), so the solve starts
    feasible and tracks a reference it can reach (without it, 5 of 8 measured runs ended
    not_converged: the objective pulled the arms into the thighs against the rows).
 """
@@ -61,6 +64,7 @@ from methods import MethodResult
 CERTIFY_TOL = RATIO_TOL  # plan ratios the certification accepts (CONTRACT: +0.5 %, bench.verdict)
 CERTIFY_Q_TOL = POSITION_TOL_RAD  # rad
 COL_SCALE = 0.01  # m: self-collision rows (d_min - d) / COL_SCALE, so 1 = a centimetre
+MAX_RESTARTS = 2  # solves started again from the initial guess after a deep self-penetration (_refine)
 
 
 @dataclass(frozen=True)
@@ -96,10 +100,10 @@ class Config:
     damping: Literal["torque", "objective", "hessian"] = "torque"  # LM metric (see _inner)
     q_bounds: Literal["alm", "project"] = "alm"  # position rows in the ALM (the seed's G), or a projected step
     near_active: float = 0.02  # rows this close to their (normalised) limit join the GN model
-    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default: with the
-    # separated reference every measured run (first 6 s of the public clips) is ok and clear at 1 kHz,
-    # but at 2.7-92x the unconstrained solve time (issue 16: <= 2x); the plan check reports
-    # self-collision for every plan either way.
+    # d_ij(q(t)) >= d_min on the pairs that come close (problem.collision). Off by default: on the
+    # first 6 s of the 24 public clip x robot cases every plan is ok and clear at 1 kHz, but at
+    # 0.3-15x the unconstrained solve time (median 3.5x, 2.3x summed; issue 16: <= 2x); the plan
+    # check reports self-collision for every plan either way.
     self_collision: bool = False
     d_min_m: float = 0.01  # least distance the solver keeps between two bodies
     collision_screen_m: float = 0.02  # pairs within d_min + this at a collision-grid sample get rows
@@ -108,7 +112,7 @@ class Config:
     # with the constraint: q_c's frames first moved out of collision (bench.selfseparate) to
     # d_min + this, so the solve starts feasible and tracks a reference it can reach
     separate_reference: bool = True
-    separate_margin_m: float = 0.005
+    separate_margin_m: float = 0.003  # (5 mm: 1.07-3.5x alm's joint RMSE on 5 clips, 3 mm: 1.0-3.0x; 0: 6-80x the time)
 
 
 def _rnea_all(model, data, q, v, a, out):
@@ -252,9 +256,8 @@ class _Solver:
         self.col_q = self.col_d = None  # the last exact distances (reset with the rows)
         if self.collision is not None and len(self.col_t):
             # per pair, how far its two bodies move per radian of each joint (an upper bound)
-            lev = self.collision.levers()  # [nv, G]
             uniq, self.col_lever_row = np.unique(self.col_pair, return_inverse=True)
-            self.col_levers = (lev[:, self.collision.pairs[uniq, 0]] + lev[:, self.collision.pairs[uniq, 1]]).T
+            self.col_levers = self.collision.pair_levers()[uniq]
         return order
 
     @property
@@ -319,10 +322,11 @@ class _Solver:
         t = np.round(np.asarray(self_check["times"]) / 0.005) * 0.005
         return self.screen_collisions(x, t, self_check["pairs"])
 
-    def collision_distances(self, C, lam_c, need_grad: bool):
+    def collision_distances(self, C, lam_c, need_grad: bool, rho: float = np.inf):
         """Signed distance [R] of each collision row and its gradient wrt q at the row [R, J].
-        Rows whose bounding spheres are farther than collision_near_m past their clearance and
-        whose multiplier is 0 add nothing to the merit: the sphere bound stands in for d there."""
+        A row whose lower bound is farther past its clearance than collision_near_m + its
+        multiplier's shift (lambda / rho, in metres) adds nothing to the merit, its gradient or
+        the multiplier update (max(0, g + lambda / rho) = 0 either way): the bound stands in for d."""
         if self.n_col == 0:
             return np.zeros(0), (np.zeros((0, self.J)) if need_grad else None)
         q = bspline.evaluate(self.colb, C)
@@ -331,9 +335,10 @@ class _Solver:
         if self.col_q is None:
             dist = self.collision.row_bounds(q, self.col_pair)
         else:
-            moved = np.abs(q - self.col_q) @ self.col_levers.T
-            dist = self.col_d - moved[np.arange(self.n_col), self.col_lever_row]
-        exact = np.flatnonzero((dist < self.clearance[self.col_pair] + self.cfg.collision_near_m) | (lam_c > 0))
+            moved = np.einsum("rj,rj->r", np.abs(q - self.col_q), self.col_levers[self.col_lever_row])
+            dist = self.col_d - moved
+        reach = self.clearance[self.col_pair] + self.cfg.collision_near_m + COL_SCALE * lam_c / rho
+        exact = np.flatnonzero(dist < reach)
         grad = np.zeros((self.n_col, self.J)) if need_grad else None
         self.stats["collision_distances"] += len(exact)
         d, g = self.collision.row_distances(q[exact], self.col_pair[exact], need_grad)
@@ -456,7 +461,7 @@ class _Solver:
         rq = qf - self.p.q_ref
         rp = (P - self.p.keypoints_ref).reshape(len(qf), -1)
         lam = self.full_multipliers(lam)
-        dist, dgrad = self.collision_distances(C, lam[3], need_grad)
+        dist, dgrad = self.collision_distances(C, lam[3], need_grad, rho)
         g = (
             *self.constraints(x, tau, self.dcoef[:, None] * np.diff(C, axis=0)),
             (self.clearance[self.col_pair] - dist) / COL_SCALE,
@@ -525,9 +530,9 @@ class _Solver:
         grad += cb.matrices[0].T @ ((-rho * ph_c / COL_SCALE)[:, None] * dgrad)
         rows = np.flatnonzero(shifted > -self.cfg.collision_near_m / COL_SCALE)
         if len(rows):
-            G = (dgrad[rows][:, None, :] * cb.b[rows][:, :, None]).reshape(len(rows), -1) * (np.sqrt(rho) / COL_SCALE)
-            iv, blk = bspline.grouped_products_compact(cb.span[rows], G, G)
-            self.band.add(ab, blk, "rasb", iv)
+            # a row's Gauss-Newton term is kron(b b^T, g g^T) (g = d's gradient): the sparse kron path
+            gr = dgrad[rows] * (np.sqrt(rho) / COL_SCALE)
+            self.band.add_kron(ab, cb.span[rows], cb.b[rows], gr[:, :, None] * gr[:, None, :])
 
     def constraints(self, x, tau, v_coef):
         """G of eq. (11), normalised: each row <= 0 is feasible. (tau at the constraint samples, qd's
@@ -702,7 +707,7 @@ def _certify(problem: Problem, motion: Motion, rate_hz: float, collision=None) -
     res["passed"] = res["limits_passed"]
     if collision is not None:
         t = sample_times(motion, rate_hz)
-        sc = collision.check(motion.sample(t).q, tol=5e-3)  # the sign matters here, not the last mm
+        sc = collision.check(motion.sample(t).q, tol=np.inf)  # the sign only: the plan check reports the minimum
         res["min_self_distance_m"] = sc.min_distance_m
         res["min_self_distance_pair"] = sc.pair
         res["self_collision_fraction"] = sc.colliding_fraction
@@ -988,6 +993,7 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
     outer_log: list = []
     refinements: list = []
     inner_total = 0
+    restarts = 0
     for ref in range(cfg.max_refinements + 1):
         outcome = _alm(solver, x, lam, rho, cfg, outer_log, ref)
         x, lam, rho = outcome.x, outcome.lam, outcome.rho
@@ -1026,6 +1032,13 @@ def _refine(problem: Problem, cfg: Config, ax: _Axis) -> _Refined:
             break
         lam = _warm_start(solver, lam, new_times, new_rows)
         rho = max(cfg.sigma0, rho / cfg.refine_sigma_drop)
+        if new_rows and restarts < MAX_RESTARTS and cert["min_self_distance_m"] < -cfg.d_min_m:
+            # bodies that had no rows went deep into each other (the limits pulled the arms off
+            # the reference): from there the rows' normals point both ways and the solve does
+            # not come out; start again from the initial guess with the rows in place
+            restarts += 1
+            x, lam, rho = ax.x.copy(), tuple(np.zeros_like(v) for v in lam), cfg.sigma0
+            refinements[-1]["restarted"] = True
     return _Refined(x, lam, rho, spl, cert, chk, inner_total, outer_log, refinements)
 
 
