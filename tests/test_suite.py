@@ -22,7 +22,8 @@ def test_shipped_suites():
     default = load_suite("default")
     assert default.robots == tuple(robot_names())  # every robot of the robots folder
     assert {"talos", "g1"} <= set(default.robots)
-    assert [m.label for m in default.methods] == ["kinematic", "alm", "sequential", "toppra"]
+    assert [m.label for m in default.methods] == ["kinematic", "alm", "alm_sc", "sequential", "toppra"]
+    assert default.methods[2].method == "alm" and dict(default.methods[2].overrides) == {"self_collision": True}
     assert default.replay["controllers"] == ["held", "wbc"]  # each plan under both (one row each)
     assert default.clips == () and default.external == ()
     assert load_suite("smoke").robots == ("g1",)
