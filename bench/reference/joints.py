@@ -212,7 +212,7 @@ def _lm(
         if soft is not None:
             w, lo, hi = soft
             over = np.maximum(q[idx] - hi, 0.0) + np.minimum(q[idx] - lo, 0.0)
-            H[np.diag_indices_from(H)] += w * (over != 0)
+            H.flat[:: len(idx) + 1] += w * (over != 0)
             g = g + w * over
         dq = -np.linalg.solve(H, g)
         step = np.max(np.abs(dq))

@@ -32,7 +32,8 @@ import numpy as np
 import pinocchio as pin
 import scipy.sparse as sp
 
-from bench.reference.joints import ChainTask, JointSolution, _excess, _residual
+from bench.reference.chainkin import ChainKinematics
+from bench.reference.joints import ChainTask, JointSolution, _excess
 
 
 class VelocityTerms(NamedTuple):
@@ -145,23 +146,18 @@ def _refine_segment(model, data, chain, rel, Q, t0: int, weights, held: tuple[bo
 
 
 def _evaluate(model, data, chain: ChainTask, rel, Q: np.ndarray, t0: int, weights, jacobian: bool) -> ChainCost:
+    """The cost of the frames Q (clip frames t0...) and per frame its residual (and Jacobian), all
+    frames at once (bench.reference.chainkin; `data` is not used, kept for the callers)."""
     q_t, _, lo, hi, terms, prior, limit_weight = weights
     idx = chain.idx
-    rs, Js = [], []
-    cost = 0.0
-    for t in range(len(Q)):
-        if jacobian:
-            pin.computeJointJacobians(model, data, Q[t])
-        else:
-            pin.forwardKinematics(model, data, Q[t])
-        r, J = _residual(model, data, chain, rel, t0 + t, jacobian=jacobian)
-        rs.append(r)
-        Js.append(J)
-        ex = _excess(Q[t, idx], lo, hi)
-        d = Q[t, idx] - q_t
-        cost += float(r @ r) + prior * float(d @ d) + limit_weight * float(ex @ ex)
+    frames = np.arange(t0, t0 + len(Q))
+    res = ChainKinematics(model, chain).residual(Q, [rel[b.bone][frames] for b in chain.bones], jacobian)
+    ex = _excess(Q[:, idx], lo, hi)
+    d = Q[:, idx] - q_t
     diff = np.diff(Q[:, idx], axis=0)
-    return ChainCost(cost + terms.smooth * float(np.sum(diff**2)), rs, Js)
+    cost = float(np.sum(res.r**2)) + prior * float(np.sum(d**2)) + limit_weight * float(np.sum(ex**2))
+    J = list(res.J) if jacobian else [None] * len(Q)
+    return ChainCost(cost + terms.smooth * float(np.sum(diff**2)), list(res.r), J)
 
 
 def _normal_equations(q: np.ndarray, current: ChainCost, weights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -169,14 +165,12 @@ def _normal_equations(q: np.ndarray, current: ChainCost, weights) -> tuple[np.nd
     the frame differences [T-1, n] and the gradient g [T, n]."""
     q_t, _, lo, hi, terms, prior, limit_weight = weights
     T, n = q.shape
-    blocks = np.empty((T, n, n))
-    g = np.empty((T, n))
-    for t in range(T):
-        J, r = current.J[t], current.r[t]
-        blocks[t] = J.T @ J
-        over = np.maximum(q[t] - hi, 0.0) + np.minimum(q[t] - lo, 0.0)
-        blocks[t][np.diag_indices(n)] += prior + limit_weight * (over != 0)
-        g[t] = J.T @ r + prior * (q[t] - q_t) + limit_weight * over
+    J, r = np.stack(current.J), np.stack(current.r)
+    Jt = np.swapaxes(J, 1, 2)
+    blocks = Jt @ J
+    over = np.maximum(q - hi, 0.0) + np.minimum(q - lo, 0.0)
+    blocks[:, np.arange(n), np.arange(n)] += prior + limit_weight * (over != 0)
+    g = (Jt @ r[:, :, None])[:, :, 0] + prior * (q - q_t) + limit_weight * over
     diff = np.diff(q, axis=0)
     g[:-1] -= terms.smooth * diff
     g[1:] += terms.smooth * diff
@@ -218,33 +212,26 @@ def refine_joints(
 
 def orientation_residual(model: pin.Model, tasks: tuple[ChainTask, ...], rel, Q: np.ndarray) -> np.ndarray:
     """[T] RMS bone-orientation error (rad, weighted) of q_c, as JointSolution.residual_rad."""
-    data = model.createData()
     n_bones = max(1, sum(len(c.bones) for c in tasks))
-    out = np.empty(len(Q))
-    for t in range(len(Q)):
-        pin.forwardKinematics(model, data, Q[t])
-        sq = 0.0
-        for chain in tasks:
-            r, _ = _residual(model, data, chain, rel, t, jacobian=False)
-            sq += float(r @ r)
-        out[t] = np.sqrt(sq / n_bones)
-    return out
+    sq = np.zeros(len(Q))
+    for chain in tasks:
+        r = ChainKinematics(model, chain).residual(Q, [rel[b.bone] for b in chain.bones], jacobian=False).r
+        sq += np.einsum("ij,ij->i", r, r)
+    return np.sqrt(sq / n_bones)
 
 
 def own_rotations(model: pin.Model, tasks: tuple[ChainTask, ...], Q: np.ndarray) -> dict[str, np.ndarray]:
     """{bone: [T, 3, 3]} the relative rotations the robot itself makes along Q: as targets (in place
     of the human's), the trajectory Q fits them exactly, so a refinement from Q changes its link
     orientations, each relative to its parent's, as little as the velocity bounds allow."""
-    data = model.createData()
-    out = {b.bone: np.empty((len(Q), 3, 3)) for chain in tasks for b in chain.bones}
-    for t in range(len(Q)):
-        pin.framesForwardKinematics(model, data, Q[t])
-        for chain in tasks:
-            for b in chain.bones:
-                Lb = data.oMf[b.frame].rotation
-                if b.parent_frame < 0:
-                    out[b.bone][t] = Lb @ b.L_rest.T
-                else:
-                    Lp = data.oMf[b.parent_frame].rotation
-                    out[b.bone][t] = b.Lp_rest_T.T @ Lp.T @ Lb @ b.L_rest.T
+    out = {}
+    for chain in tasks:
+        frames, _ = ChainKinematics(model, chain).rotations(Q)
+        for b in chain.bones:
+            Lb = frames[b.frame]
+            if b.parent_frame < 0:
+                out[b.bone] = Lb @ b.L_rest.T
+            else:
+                Lp_T = np.swapaxes(frames[b.parent_frame], 1, 2)
+                out[b.bone] = b.Lp_rest_T.T @ Lp_T @ Lb @ b.L_rest.T
     return out
