@@ -18,6 +18,17 @@ below 1 even for a linear stage. `marginal` is k of time = a + b * L^k (least sq
 the growth of the cost beyond its fixed part, the figure the goal (k <= 1.1) is about. Reference and
 solve are fitted against the window's length (the clip's seconds); plan check, replay and log
 against the motion's duration (alm and sequential re-time the clip slower: the plan is longer).
+
+Two designs of the windows (`--design`):
+- `prefix` (the default): [0, L] of each clip. A window's length comes with its content: a clip
+  whose later seconds are harder (more motion near a singular posture, a stretch that sets alm's
+  iteration count) bends the fit upwards although no stage is superlinear.
+- `constant`: a piece of the clip (`--piece A:B` s, default 8:9) played forward then backward,
+  repeated up to L (`constant_content`). Every period of 2 (B - A) s has the same frames and the
+  joins are continuous (the palindrome turns where the motion reverses), so each second costs the
+  same and what is left in the fitted exponent is the stage's own growth with length. The
+  windows should be whole periods (2, 4, ... s for a 1 s piece); whole / halves is then
+  cost[0, W] / (2 cost[0, W/2]), no second run.
 """
 
 from __future__ import annotations
@@ -54,6 +65,29 @@ def best_of(repeats: int, fn, *args, **kwargs):
         out, t = timed(fn, *args, **kwargs)
         best = min(best, t)
     return out, best
+
+
+def constant_content(human, start_s: float, end_s: float, total_s: float):
+    """The frames of human between start_s and end_s played forward then backward, again and again,
+    for total_s seconds (times from 0 at the clip's frame interval)."""
+    import dataclasses
+
+    piece = np.flatnonzero((human.times >= start_s - 1e-9) & (human.times <= end_s + 1e-9))
+    if len(piece) < 2:
+        raise SystemExit(f"{human.name}: no frames between {start_s:g} and {end_s:g} s")
+    period = np.r_[piece, piece[-2:0:-1]]  # forward, then back without repeating the turn frames
+    dt = float(np.median(np.diff(human.times)))
+    n = int(round(total_s / dt)) + 1
+    idx = np.resize(period, n)
+    return dataclasses.replace(
+        human,
+        name=f"{human.name}~{start_s:g}-{end_s:g}",
+        times=np.arange(n) * dt,
+        local_rotations=human.local_rotations[idx],
+        global_rotations=human.global_rotations[idx],
+        positions=human.positions[idx],
+        end_sites={k: v[idx] for k, v in human.end_sites.items()},
+    )
 
 
 def one_window(human, robot, problem, method_name: str, rrd_dir: Path, repeats: int) -> dict[str, float]:
@@ -128,12 +162,12 @@ def second_halves(humans, robot, robot_name, method_names, longest_w, tmp: Path,
     return out
 
 
-def print_additivity(rows: list[dict], w: float) -> None:
+def print_additivity(rows: list[dict], w: float, constant: bool = False) -> None:
     """Content-free linearity: the window [0, W] against its halves [0, W/2] and [W/2, W] of the
     same clip. Prefix windows of one clip mix length with content (its later seconds may be
     harder), which moves a fitted exponent; the halves hold the same seconds as the whole. A
     stage linear in length with a fixed cost gives ratio < 1; cost ~ L^k alone gives 2^(k-1)
-    (k = 1.1: 1.07)."""
+    (k = 1.1: 1.07). `constant`: the windows have constant content, so [W/2, W] is [0, W/2] again."""
     print(f"\n| robot | method | stage | [0, {w / 2:g}] s | [{w / 2:g}, {w:g}] s | [0, {w:g}] s | whole / halves |")
     print("|---|---|---|---:|---:|---:|---:|")
     for whole in (r for r in rows if r["window_s"] == w and not r["half"] and "solve" in r):
@@ -141,7 +175,7 @@ def print_additivity(rows: list[dict], w: float) -> None:
             r for r in rows if (r["robot"], r["method"], r["clip"]) == (whole["robot"], whole["method"], whole["clip"])
         ]
         first = next((r for r in same if r["window_s"] == w / 2 and not r["half"] and "solve" in r), None)
-        second = next((r for r in same if r["half"] and "solve" in r), None)
+        second = first if constant else next((r for r in same if r["half"] and "solve" in r), None)
         if first is None or second is None:
             continue
         for stage in STAGES:
@@ -159,6 +193,8 @@ def main() -> int:
     ap.add_argument("--methods", default="kinematic,alm,sequential")
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in WINDOWS_S))
     ap.add_argument("--repeats", type=int, default=2, help="each stage's least CPU time of this many runs")
+    ap.add_argument("--design", choices=("prefix", "constant"), default="prefix", help="see the module docstring")
+    ap.add_argument("--piece", default="8:9", help="constant design: the piece of each clip repeated (A:B s)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     from bench.clips import load_clip
@@ -168,10 +204,15 @@ def main() -> int:
     windows = [float(w) for w in args.windows.split(",")]
     humans = [load_clip(p) for p in args.clips]
     longest = max(h.duration_s for h in humans)
-    skipped = [w for w in windows if w > longest + 1e-6]
+    skipped = [] if args.design == "constant" else [w for w in windows if w > longest + 1e-6]
     if skipped:
         print(f"# windows {skipped} s skipped: the longest clip given is {longest:.1f} s")
     windows = [w for w in windows if w not in skipped]
+    constant = args.design == "constant"
+    a, b = (float(x) for x in args.piece.split(":"))
+    if constant:
+        humans = [h for h in humans if h.duration_s + 1e-6 >= b]
+        print(f"# constant content: seconds {a:g}-{b:g} of each clip, forward then backward, up to each window")
     rows = []
     method_names = args.methods.split(",")
     with tempfile.TemporaryDirectory() as tmp:
@@ -183,17 +224,18 @@ def main() -> int:
                 one_window(warm, robot, build_problem(warm, robot), method_name, Path(tmp), 1)
             for w in windows:
                 for human in humans:
-                    if human.duration_s + 1e-6 < w:
+                    if human.duration_s + 1e-6 < w and not constant:
                         continue
-                    cut = human.window(0.0, w)
+                    cut = constant_content(human, a, b, w) if constant else human.window(0.0, w)
                     problem, t_ref = best_of(args.repeats, build_problem, cut, robot)  # one per window: every method's
                     for method_name in method_names:
                         r = one_window(cut, robot, problem, method_name, Path(tmp), args.repeats)
                         r.update(reference=t_ref, robot=robot_name, method=method_name, clip=human.name, window_s=w)
-                        r["half"] = False
+                        r["half"], r["design"] = False, args.design
                         rows.append(r)
                         print(json.dumps(r), flush=True)
-            rows += second_halves(humans, robot, robot_name, method_names, max(windows), Path(tmp), args.repeats)
+            if not constant:
+                rows += second_halves(humans, robot, robot_name, method_names, max(windows), Path(tmp), args.repeats)
     fits = {}
     print(
         "\n| robot | method | stage | CPU-s per s | fixed s | exponent (log-log) | exponent (marginal) |"
@@ -218,7 +260,7 @@ def main() -> int:
                     f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['intercept_s']:.3f} "
                     f"| {f['exponent']:.2f} | {f['marginal_exponent']:.2f} |"
                 )
-    print_additivity(rows, max(windows))
+    print_additivity(rows, max(windows), constant)
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
     return 0
