@@ -12,6 +12,14 @@ target uses the robot's own parent pose). Warm started from the previous frame, 
 faint pull towards the T-pose so that redundant directions at singular postures (a straight or
 hanging arm) do not drift. Joint limits are not imposed (q_c is the human's target); a soft
 penalty only picks, among IK solutions that fit the human about equally, the one within them.
+
+Solved frame after frame that is one small LM per frame and chain, most of the reference's cost.
+`solve_joints(coarse=N)` reaches the same frames (to AGREE_RAD, the same branch switches) with
+most frames solved together: the chain tracked over every N-th frame and interpolated, then
+relaxed over the whole clip at once (Gauss-Newton on every frame's condition, the smoothness
+coupling solved exactly front to back), each relaxed frame checked against what the
+frame-by-frame LM would make of it, and followed frame by frame wherever it would not agree
+(bench/reference/chainkin.py evaluates many frames in one go).
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from bench.reference.chainkin import ChainKinematics
 from bench.reference.spec import RetargetSpec
 
 
@@ -94,6 +103,7 @@ def solve_joints(
     switch_excess: float | None = 0.3,
     cooldown: int = 8,
     q_rest: np.ndarray | None = None,
+    coarse: int = 16,
 ) -> JointSolution:
     """Per-frame LM on each chain; `rel[bone]` [T, 3, 3]. Joints outside every chain stay at q_init.
 
@@ -117,55 +127,262 @@ def solve_joints(
     - the first frame is also solved from `q_rest` (the robot's rest posture) and the start with
       the least squared orientation error + squared excess is kept: on a robot whose T-pose is
       outside its limits the T-pose start lands on a branch the robot cannot reach.
+
+    `coarse` > 1 gives the same solution (to AGREE_RAD) for a third or less of the cost: see
+    `_solve_chain`; coarse = 1 solves frame after frame (the definition). Chains are solved one
+    after the other over all frames (a chain's frame t needs its parents' frame t only).
     """
-    data = model.createData()
     T = len(next(iter(rel.values())))
-    q = (q_tpose if q_init is None else q_init).astype(float).copy()
-    out = np.empty((T, model.nq))
-    residual = np.empty(T)
-    total = 0
+    q0 = (q_tpose if q_init is None else q_init).astype(float)
+    Q = np.tile(q0, (T, 1))
+    r2 = np.zeros((len(tasks), T))
     limited = q_min is not None and q_max is not None
-    next_try = [0] * len(tasks)
-    switches = 0
-    for t in range(T):
-        sq = 0.0
-        for c, chain in enumerate(tasks):
-            idx = chain.idx
-            limit = first_iterations if t == 0 else max_iterations
-            soft = (limit_weight, q_min[idx], q_max[idx]) if limited and limit_weight > 0 else None
-            q, r2, its = _lm(
-                model, data, chain, rel, t, q, q_tpose, limit, damping, prior, tol, smooth if t else 0.0, soft
-            )
-            total += its
-            if t == 0 and q_rest is not None:
-                q, r2, its = _first_from_rest(
-                    model, data, chain, rel, q, r2, q_rest, q_tpose, limit, soft, damping, prior, tol
+    ctx = _Context(
+        model, model.createData(), rel, q_tpose, damping, prior, tol, smooth, max_iterations, first_iterations,
+        q_min, q_max, limit_weight if limited else 0.0, switch_excess if limited else None, cooldown, q_rest,
+    )  # fmt: skip
+    total = switches = 0
+    for c, chain in enumerate(tasks):
+        state = _ChainState(ChainKinematics(model, chain) if coarse > 1 else None)
+        _solve_chain(ctx, chain, Q, r2[c], 0, coarse, state)
+        total, switches = total + state.iterations, switches + state.switches
+    residual = np.sqrt(r2.sum(axis=0) / max(1, sum(len(c.bones) for c in tasks)))
+    return JointSolution(Q, residual, total, switches)
+
+
+class _Context(NamedTuple):
+    """What every chain's solve shares (solve_joints' arguments)."""
+
+    model: pin.Model
+    data: pin.Data
+    rel: dict
+    q_tpose: np.ndarray
+    damping: float
+    prior: float
+    tol: float
+    smooth: float
+    max_iterations: int
+    first_iterations: int
+    q_min: np.ndarray | None
+    q_max: np.ndarray | None
+    limit_weight: float  # 0: no soft limits
+    switch_excess: float | None  # None: no branch search
+    cooldown: int
+    q_rest: np.ndarray | None
+
+    def soft(self, idx):
+        return (self.limit_weight, self.q_min[idx], self.q_max[idx]) if self.limit_weight > 0 else None
+
+
+class _ChainState:
+    """One chain's running figures: when it may search again, its switches and LM steps."""
+
+    def __init__(self, kin):
+        self.kin = kin
+        self.next_try = 0
+        self.switches = 0
+        self.iterations = 0
+
+
+def _solve_chain(ctx: _Context, chain: ChainTask, Q, r2, t0: int, coarse: int, state: _ChainState) -> None:
+    """This chain's columns of Q (and its squared residual r2) for frames t0..T-1, the frames
+    before (and the parent chains' columns) already solved.
+
+    coarse <= 1: frame after frame (`_track`). Otherwise the same answer, cheaper: the chain is
+    tracked over every `coarse`-th frame, interpolated in between, then every frame is relaxed
+    at once (`_relax`: the frame-by-frame LM's own fixed point, each frame anchored to the one
+    before it); then the branch search runs over the frames in order as the frame-by-frame solve
+    would, and a switch solves the frames after it again from the switched frame."""
+    T = len(Q)
+    if coarse <= 1 or T - t0 <= 2 * coarse:
+        _track(ctx, chain, Q, r2, range(t0, T), state)
+        return
+    _track(ctx, chain, Q, r2, [t0], state)
+    idx = chain.idx
+    knots = np.r_[np.arange(t0 + coarse, T - 1, coarse), T - 1]
+    _track(ctx, chain, Q, r2, knots, state, search=False, previous=t0, iterations=KNOT_ITERATIONS)
+    grid = np.r_[t0, knots]
+    inner = np.arange(t0 + 1, T)
+    for j in range(len(idx)):
+        Q[inner, idx[j]] = np.interp(inner, grid, Q[grid, idx[j]])
+    _relax(ctx, chain, Q, r2, t0 + 1, T, state)
+    X = Q[:, idx].copy()  # the relaxed frames
+    agree = _agrees(ctx, chain, Q, t0 + 1, state)
+    t = t0 + 1
+    while t < T:
+        if agree[t - t0 - 1]:
+            due = ctx.switch_excess is not None and t >= state.next_try
+            if due and np.max(_excess(Q[t, idx], ctx.q_min[idx], ctx.q_max[idx])) > ctx.switch_excess:
+                q, r2[t], switched = _search(ctx, chain, t, Q[t].copy(), float(r2[t]), state)
+                Q[t, idx] = q[idx]
+                if switched:
+                    _solve_chain(ctx, chain, Q, r2, t + 1, coarse, state)
+                    return
+            t += 1
+            continue
+        # the frame-by-frame solve would not land on the relaxed frame here (an LM that stops at
+        # its step limit, another basin): follow it frame by frame until it meets the relaxed frames
+        while t < T:
+            switches = state.switches
+            _track(ctx, chain, Q, r2, [t], state)
+            if state.switches != switches:
+                _solve_chain(ctx, chain, Q, r2, t + 1, coarse, state)
+                return
+            t += 1
+            if np.max(np.abs(Q[t - 1, idx] - X[t - 1])) < AGREE_RAD:
+                break
+
+
+KNOT_ITERATIONS = 5  # LM steps at each coarse frame: only the start of the relaxation
+AGREE_RAD = 1e-4  # a frame-by-frame LM from the relaxed frame before lands this close: the same solution
+
+
+def _agrees(ctx: _Context, chain, Q, a: int, state) -> np.ndarray:
+    """[T - a] for each frame t >= a: whether the frame-by-frame LM (its step limit, started from and
+    smoothed towards the relaxed frame t - 1) lands within AGREE_RAD of the relaxed frame t; all
+    frames at once (rows independent)."""
+    idx, n = chain.idx, len(chain.idx)
+    frames = np.arange(a, len(Q))
+    rel = [ctx.rel[bone.bone][frames] for bone in chain.bones]
+    X = Q[a:].copy()
+    anchor = Q[a - 1 : -1, idx].copy()
+    X[:, idx] = anchor
+    soft = ctx.soft(idx)
+    diag = np.arange(n)
+    active = np.ones(len(X), bool)
+    for _ in range(ctx.max_iterations):
+        rows = np.flatnonzero(active)
+        if len(rows) == 0:
+            break
+        res = state.kin.residual(X[rows], [r[rows] for r in rel])
+        x = X[rows][:, idx]
+        Jt = np.swapaxes(res.J, 1, 2)
+        H = Jt @ res.J
+        H[:, diag, diag] += ctx.damping + ctx.prior + ctx.smooth
+        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx]) + ctx.smooth * (x - anchor[rows])
+        if soft is not None:
+            w, lo, hi = soft
+            over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
+            H[:, diag, diag] += w * (over != 0)
+            g += w * over
+        dq = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+        step = np.abs(dq).max(axis=1)
+        dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None]
+        X[np.ix_(rows, idx)] = x + dq
+        state.iterations += len(rows)
+        active[rows[step < ctx.tol]] = False
+    return np.abs(X[:, idx] - Q[a:, idx]).max(axis=1) < AGREE_RAD
+
+
+def _track(ctx: _Context, chain, Q, r2, frames, state, search=True, previous=None, iterations=None) -> None:
+    """Frame after frame: each frame's LM starts from (and is smoothed towards) the frame before it
+    in `frames` (the first: `previous`, default the frame before it); the first frame of the clip
+    from the initial posture and from the rest posture (see solve_joints)."""
+    idx = chain.idx
+    for t in frames:
+        t = int(t)
+        q = Q[t].copy()
+        soft = ctx.soft(idx)
+        if t == 0:
+            limit = ctx.first_iterations
+            q, r, its = _lm(ctx.model, ctx.data, chain, ctx.rel, 0, q, ctx.q_tpose, limit, *_lm_terms(ctx), 0.0, soft)
+            state.iterations += its
+            if ctx.q_rest is not None:
+                q, r, its = _first_from_rest(
+                    ctx.model, ctx.data, chain, ctx.rel, q, r, ctx.q_rest, ctx.q_tpose, limit, soft, *_lm_terms(ctx)
                 )
-                total += its
-            if limited and switch_excess is not None and t >= next_try[c]:
-                lo, hi = q_min[idx], q_max[idx]
-                excess = _excess(q[idx], lo, hi)
-                if np.max(excess) > switch_excess:
-                    best = (r2 + float(excess @ excess), q, r2)
-                    for start in _starts(q, idx, lo, hi, q_tpose):
-                        qc, r2c, its = _lm(
-                            model, data, chain, rel, t, start, q_tpose, 30, damping, prior, tol, 0.0, soft
-                        )
-                        total += its
-                        if np.max(np.abs(qc[idx] - q[idx])) > 1.5 * np.pi:
-                            continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
-                        ex = _excess(qc[idx], lo, hi)
-                        if r2c + float(ex @ ex) < best[0] - 0.01:
-                            best = (r2c + float(ex @ ex), qc, r2c)
-                    if best[1] is q:
-                        next_try[c] = t + cooldown
-                    else:
-                        switches += 1
-                    q, r2 = best[1], best[2]
-            sq += r2
-        out[t] = q
-        residual[t] = np.sqrt(sq / max(1, sum(len(c.bones) for c in tasks)))
-    return JointSolution(out, residual, total, switches)
+                state.iterations += its
+        else:
+            q[idx] = Q[(t - 1) if previous is None else previous, idx]
+            limit = ctx.max_iterations if iterations is None else iterations
+            q, r, its = _lm(
+                ctx.model, ctx.data, chain, ctx.rel, t, q, ctx.q_tpose, limit, *_lm_terms(ctx), ctx.smooth, soft
+            )
+            state.iterations += its
+        due = search and ctx.switch_excess is not None and t >= state.next_try
+        if due and np.max(_excess(q[idx], ctx.q_min[idx], ctx.q_max[idx])) > ctx.switch_excess:
+            q, r, _ = _search(ctx, chain, t, q, r, state)
+        Q[t, idx] = q[idx]
+        r2[t] = r
+        if previous is not None:
+            previous = t
+
+
+def _lm_terms(ctx: _Context) -> tuple:
+    return ctx.damping, ctx.prior, ctx.tol
+
+
+def _search(ctx: _Context, chain, t: int, q, r2: float, state) -> tuple:
+    """The branch search at frame t (see solve_joints): (q, r2, switched)."""
+    idx = chain.idx
+    lo, hi = ctx.q_min[idx], ctx.q_max[idx]
+    excess = _excess(q[idx], lo, hi)
+    best = (r2 + float(excess @ excess), q, r2)
+    for start in _starts(q, idx, lo, hi, ctx.q_tpose):
+        qc, r2c, its = _lm(
+            ctx.model, ctx.data, chain, ctx.rel, t, start, ctx.q_tpose, 30, *_lm_terms(ctx), 0.0, ctx.soft(idx)
+        )
+        state.iterations += its
+        if np.max(np.abs(qc[idx] - q[idx])) > 1.5 * np.pi:
+            continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
+        ex = _excess(qc[idx], lo, hi)
+        if r2c + float(ex @ ex) < best[0] - 0.01:
+            best = (r2c + float(ex @ ex), qc, r2c)
+    if best[1] is q:
+        state.next_try = t + ctx.cooldown
+        return q, r2, False
+    state.switches += 1
+    return best[1], best[2], True
+
+
+RELAX_SWEEPS = 10  # LM steps of the whole-clip relaxation (the frame-by-frame solve: at most 5 a frame)
+
+
+def _forward_substitution(H: np.ndarray, g: np.ndarray, smooth: float) -> np.ndarray:
+    """The Gauss-Newton step of every frame at once: frame t's condition g_t + smooth (q_t - q_t-1) = 0
+    couples it to the frame before, so H_t dq_t - smooth dq_t-1 = -g_t (H_t holds the smooth I),
+    lower block-bidiagonal: solved front to back. (Frame by frame, Jacobi-like, the slow
+    directions of a singular posture, held by the smoothness alone, would move one frame a step.)"""
+    A = np.linalg.inv(H)
+    dq = -(A @ g[:, :, None])[:, :, 0]
+    for t in range(1, len(dq)):
+        dq[t] += smooth * (A[t] @ dq[t - 1])
+    return dq
+
+
+def _relax(ctx: _Context, chain, Q, r2, a: int, b: int, state) -> None:
+    """Frames a..b-1 of this chain at once: LM steps on every frame together, each frame's
+    smoothness anchored to the current frame before it (frame a - 1 fixed), until every step is
+    under the tolerance (or RELAX_SWEEPS): the fixed point of the frame-by-frame solve."""
+    idx, n = chain.idx, len(chain.idx)
+    kin, frames = state.kin, np.arange(a, b)
+    rel = [ctx.rel[bone.bone][frames] for bone in chain.bones]
+    X = Q[a:b].copy()
+    soft = ctx.soft(idx)
+    diag = np.arange(n)
+    for _ in range(RELAX_SWEEPS):
+        res = kin.residual(X, rel)
+        x = X[:, idx]
+        Jt = np.swapaxes(res.J, 1, 2)
+        H = Jt @ res.J
+        H[:, diag, diag] += ctx.damping + ctx.prior + ctx.smooth
+        previous = np.vstack([Q[a - 1, idx][None], x[:-1]])
+        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx]) + ctx.smooth * (x - previous)
+        if soft is not None:
+            w, lo, hi = soft
+            over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
+            H[:, diag, diag] += w * (over != 0)
+            g += w * over
+        dq = _forward_substitution(H, g, ctx.smooth)
+        step = np.abs(dq).max(axis=1)
+        dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None]
+        X[:, idx] = x + dq
+        state.iterations += len(X)
+        if step.max() < ctx.tol:
+            break
+    Q[a:b, idx] = X[:, idx]
+    r = kin.residual(X, rel, jacobian=False).r
+    r2[a:b] = np.einsum("ij,ij->i", r, r)
 
 
 def _first_from_rest(model, data, chain, rel, q, r2, q_rest, q_tpose, iterations, soft, damping, prior, tol):
