@@ -181,7 +181,8 @@ def _hessian(blocks: np.ndarray, c: np.ndarray) -> sp.csc_matrix:
     """blockdiag(blocks) + D' diag(c) D (D: frame differences, time-major unknowns), sparse."""
     T, n, _ = blocks.shape
     D = sp.kron(sp.diags([-np.ones(T - 1), np.ones(T - 1)], [0, 1], shape=(T - 1, T)), sp.eye(n))
-    return (sp.block_diag(list(blocks)) + D.T @ sp.diags(c.ravel()) @ D).tocsc()
+    diag = sp.bsr_array((blocks, np.arange(T), np.arange(T + 1)), shape=(T * n, T * n))  # one block a frame
+    return (diag.tocsr() + D.T @ sp.diags(c.ravel()) @ D).tocsc()
 
 
 def refine_joints(
