@@ -141,6 +141,9 @@ class BatchKinematics:
                 chain.append(j)
                 j = self.parent[j]
             self.support.append(chain[::-1])
+        # placements without a rotation or an offset skip their products (exact: x 1 + y 0 ...)
+        self.R0_id = [bool(np.array_equal(R, np.eye(3))) for R in self.R0]
+        self.p0_zero = [not np.any(p) for p in self.p0]
 
     @classmethod
     def make(cls, model, frame_ids):
@@ -159,7 +162,7 @@ class BatchKinematics:
             qi = q[:, self.idx_q[i - 1], None]
             c, s = np.cos(qi), np.sin(qi)
             par = self.parent[i]
-            M = (R[par].reshape(3 * n, 3) @ self.R0[i]).reshape(n, 3, 3)  # one BLAS product
+            M = R[par] if self.R0_id[i] else (R[par].reshape(3 * n, 3) @ self.R0[i]).reshape(n, 3, 3)
             # then the rotation about the joint axis mixes the other two columns
             u, w = (a + 1) % 3, (a + 2) % 3
             Ri = np.empty((n, 3, 3))
@@ -167,7 +170,7 @@ class BatchKinematics:
             Ri[:, :, u] = c * M[:, :, u] + s * M[:, :, w]
             Ri[:, :, w] = c * M[:, :, w] - s * M[:, :, u]
             R[i] = Ri
-            p[i] = p[par] + (R[par].reshape(3 * n, 3) @ self.p0[i]).reshape(n, 3)
+            p[i] = p[par] if self.p0_zero[i] else p[par] + (R[par].reshape(3 * n, 3) @ self.p0[i]).reshape(n, 3)
         K = len(self.fj)
         P = np.empty((n, K, 3))
         Jp = np.zeros((n, 3 * K, len(q[0]))) if jac else None
@@ -202,6 +205,8 @@ class _Solver:
         self.frames = bspline.basis(knots, frame_times)
         self.kron_w = self.band.kron_weights(self.frames.span, self.frames.b)
         self.reg = bspline.basis(knots, cons_times)
+        self.frames_T = self.frames.matrices[0].T.tocsr()
+        self.reg_T = self.reg.matrices[2].T.tocsr()
         self.lo, self.hi = lo, hi
         self.tau_lim = cfg.margin * problem.limits.tau_max
         self.qd_lim = cfg.margin * problem.limits.qd_max
@@ -467,9 +472,9 @@ class _Solver:
         if not need_grad:
             return merit, L, g
         # gradient wrt all coefficients [nc, J]
-        grad = f.matrices[0].T @ (2 * self.w_track * rq)
-        grad += f.matrices[0].T @ np.einsum("nij,ni->nj", Jp, 2 * self.w_kp * rp)
-        grad += self.reg.matrices[2].T @ (2 * self.w_acc * qdd_r)
+        # one sum for the two terms on the frames, through the transposes built once (the same sums)
+        grad = self.frames_T @ (2 * self.w_track * rq + np.einsum("nij,ni->nj", Jp, 2 * self.w_kp * rp))
+        grad += self.reg_T @ (2 * self.w_acc * qdd_r)
         ph_t, ph_v, ph_q, ph_c = phi  # each [2, ...]: upper and lower bound; ph_c [R]
         w_t = rho * (ph_t[0] - ph_t[1]) / self.tau_lim
         w_v = rho * (ph_v[0] - ph_v[1]) / self.qd_lim
