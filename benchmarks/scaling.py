@@ -168,7 +168,8 @@ def print_additivity(rows: list[dict], w: float, constant: bool = False) -> None
     harder), which moves a fitted exponent; the halves hold the same seconds as the whole. A
     stage linear in length with a fixed cost gives ratio < 1; cost ~ L^k alone gives 2^(k-1)
     (k = 1.1: 1.07). `constant`: the windows have constant content, so [W/2, W] is [0, W/2] again."""
-    print(f"\n| robot | method | stage | [0, {w / 2:g}] s | [{w / 2:g}, {w:g}] s | [0, {w:g}] s | whole / halves |")
+    second = f"[0, {w / 2:g}] s again" if constant else f"[{w / 2:g}, {w:g}] s"
+    print(f"\n| robot | method | stage | [0, {w / 2:g}] s | {second} | [0, {w:g}] s | whole / halves |")
     print("|---|---|---|---:|---:|---:|---:|")
     for whole in (r for r in rows if r["window_s"] == w and not r["half"] and "solve" in r):
         same = [
@@ -188,15 +189,34 @@ def print_additivity(rows: list[dict], w: float, constant: bool = False) -> None
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--clips", nargs="+", required=True, type=Path)
+    ap.add_argument("--clips", nargs="+", type=Path)
     ap.add_argument("--robots", default="talos,g1")
     ap.add_argument("--methods", default="kinematic,alm,sequential")
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in WINDOWS_S))
     ap.add_argument("--repeats", type=int, default=2, help="each stage's least CPU time of this many runs")
     ap.add_argument("--design", choices=("prefix", "constant"), default="prefix", help="see the module docstring")
     ap.add_argument("--piece", default="8:9", help="constant design: the piece of each clip repeated (A:B s)")
-    ap.add_argument("--json", type=Path)
+    ap.add_argument("--json", type=Path, help="write the rows and fits here")
+    ap.add_argument("--from-json", type=Path, help="print the tables of an earlier run's --json (no measuring)")
     args = ap.parse_args()
+    if args.from_json:
+        saved = json.loads(args.from_json.read_text())
+        rows = saved["rows"]
+        constant = any(r.get("design") == "constant" for r in rows)
+    elif not args.clips:
+        ap.error("--clips is required (or --from-json)")
+    else:
+        rows, constant = measure(args)
+    robots = list(dict.fromkeys(r["robot"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fits = report(rows, robots, methods, constant)
+    if args.json and not args.from_json:
+        args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
+    return 0
+
+
+def measure(args) -> tuple[list[dict], bool]:
+    """Every window x robot x method of the run (see the module docstring); (rows, constant design)."""
     from bench.clips import load_clip
     from bench.reference import build_problem
     from bench.robots import load_robot
@@ -236,13 +256,18 @@ def main() -> int:
                         print(json.dumps(r), flush=True)
             if not constant:
                 rows += second_halves(humans, robot, robot_name, method_names, max(windows), Path(tmp), args.repeats)
+    return rows, constant
+
+
+def report(rows: list[dict], robots: list[str], methods: list[str], constant: bool) -> dict:
+    """Print the fits, the cost per second of each window and whole / halves; the fits."""
     fits = {}
     print(
         "\n| robot | method | stage | CPU-s per s | fixed s | exponent (log-log) | exponent (marginal) |"
         "\n|---|---|---|---:|---:|---:|---:|"
     )
-    for robot_name in args.robots.split(","):
-        for method_name in args.methods.split(","):
+    for robot_name in robots:
+        for method_name in methods:
             part = [
                 r
                 for r in rows
@@ -260,10 +285,28 @@ def main() -> int:
                     f"| {robot_name} | {method_name} | {stage} | {f['slope_s_per_s']:.3f} | {f['intercept_s']:.3f} "
                     f"| {f['exponent']:.2f} | {f['marginal_exponent']:.2f} |"
                 )
-    print_additivity(rows, max(windows), constant)
-    if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "fits": fits}, indent=1))
-    return 0
+    print_per_second(rows)
+    print_additivity(rows, max(r["window_s"] for r in rows if not r["half"]), constant)
+    return fits
+
+
+def print_per_second(rows: list[dict]) -> None:
+    """CPU-s per second of each stage at each window (clip seconds for reference and solve, motion
+    seconds for the rest): a superlinear stage rises along a row; a fixed cost makes it fall."""
+    windows = sorted({r["window_s"] for r in rows if not r["half"] and "solve" in r})
+    print("\n| robot | method | stage | " + " | ".join(f"{w:g} s" for w in windows) + " |")
+    print("|---|---|---|" + "---:|" * len(windows))
+    keys = list(dict.fromkeys((r["robot"], r["method"]) for r in rows))
+    for robot_name, method_name in keys:
+        part = {r["window_s"]: r for r in rows if (r["robot"], r["method"]) == (robot_name, method_name)}
+        part = {w: r for w, r in part.items() if not r["half"] and "solve" in r}
+        for stage in STAGES:
+            cells = []
+            for w in windows:
+                r = part.get(w)
+                length = None if r is None else (w if stage in CLIP_STAGES else r["motion_s"])
+                cells.append("" if r is None else f"{r[stage] / length:.4f}")
+            print(f"| {robot_name} | {method_name} | {stage} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
