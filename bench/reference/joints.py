@@ -211,14 +211,12 @@ def _solve_chain(ctx: _Context, chain: ChainTask, Q, r2, t0: int, coarse: int, s
     t = t0 + 1
     while t < T:
         if agree[t - t0 - 1]:
-            due = ctx.switch_excess is not None and t >= state.next_try
-            if due and np.max(_excess(Q[t, idx], ctx.q_min[idx], ctx.q_max[idx])) > ctx.switch_excess:
-                q, r2[t], switched = _search(ctx, chain, t, Q[t].copy(), float(r2[t]), state)
-                Q[t, idx] = q[idx]
-                if switched:
-                    _solve_chain(ctx, chain, Q, r2, t + 1, coarse, state)
-                    return
-            t += 1
+            end = t + int(np.argmin(np.r_[agree[t - t0 - 1 :], False]))  # this run of agreeing frames
+            switched = _search_run(ctx, chain, Q, r2, t, end, state)
+            if switched is not None:
+                _solve_chain(ctx, chain, Q, r2, switched + 1, coarse, state)
+                return
+            t = end
             continue
         # the frame-by-frame solve would not land on the relaxed frame here (an LM that stops at
         # its step limit, another basin): follow it frame by frame until it meets the relaxed frames
@@ -233,33 +231,67 @@ def _solve_chain(ctx: _Context, chain: ChainTask, Q, r2, t0: int, coarse: int, s
                 break
 
 
-KNOT_ITERATIONS = 5  # LM steps at each coarse frame: only the start of the relaxation
-AGREE_RAD = 1e-4  # a frame-by-frame LM from the relaxed frame before lands this close: the same solution
+def _search_run(ctx: _Context, chain, Q, r2, a: int, b: int, state) -> int | None:
+    """The branch searches the frame-by-frame solve makes over the solved frames a..b-1 (see
+    solve_joints), all at once: each searched frame's result does not depend on the others until
+    one switches. The frame of the first switch (Q, r2 updated there), or None."""
+    if ctx.switch_excess is None:
+        return None
+    idx = chain.idx
+    lo, hi = ctx.q_min[idx], ctx.q_max[idx]
+    excess = _excess(Q[a:b, idx], lo, hi)
+    due, ready = [], state.next_try
+    for t in a + np.flatnonzero(excess.max(axis=1) > ctx.switch_excess):
+        if t >= ready:
+            due.append(int(t))
+            ready = t + ctx.cooldown  # if this one finds nothing better
+    if not due:
+        return None
+    starts = np.concatenate([np.stack(_starts(Q[t], idx, lo, hi, ctx.q_tpose)) for t in due])
+    frames = np.repeat(due, 2)
+    cand, cand_r2, its = _lm_rows(ctx, chain, state.kin, starts, frames, None, 0.0, 30)
+    state.iterations += its
+    for k, t in enumerate(due):
+        ex = _excess(Q[t, idx], lo, hi)
+        best = (float(r2[t]) + float(ex @ ex), None)
+        for row in (2 * k, 2 * k + 1):
+            if np.max(np.abs(cand[row, idx] - Q[t, idx])) > 1.5 * np.pi:
+                continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
+            exc = _excess(cand[row, idx], lo, hi)
+            if cand_r2[row] + float(exc @ exc) < best[0] - 0.01:
+                best = (cand_r2[row] + float(exc @ exc), row)
+        if best[1] is None:
+            state.next_try = t + ctx.cooldown
+            continue
+        Q[t, idx], r2[t] = cand[best[1], idx], cand_r2[best[1]]
+        state.switches += 1
+        return t
+    return None
 
 
-def _agrees(ctx: _Context, chain, Q, a: int, state) -> np.ndarray:
-    """[T - a] for each frame t >= a: whether the frame-by-frame LM (its step limit, started from and
-    smoothed towards the relaxed frame t - 1) lands within AGREE_RAD of the relaxed frame t; all
-    frames at once (rows independent)."""
+def _lm_rows(ctx: _Context, chain, kin, X0, frames, anchor, smooth: float, cap: int):
+    """The frame-by-frame LM (`_lm`) on independent rows at once: row i at clip frame frames[i],
+    from X0[i], smoothed towards anchor[i] (None with smooth = 0), at most `cap` steps, each row
+    stopping at its first step under the tolerance. (X, squared residual per row, row steps)."""
     idx, n = chain.idx, len(chain.idx)
-    frames = np.arange(a, len(Q))
     rel = [ctx.rel[bone.bone][frames] for bone in chain.bones]
-    X = Q[a:].copy()
-    anchor = Q[a - 1 : -1, idx].copy()
-    X[:, idx] = anchor
+    X = X0.copy()
     soft = ctx.soft(idx)
     diag = np.arange(n)
     active = np.ones(len(X), bool)
-    for _ in range(ctx.max_iterations):
+    its = 0
+    for _ in range(cap):
         rows = np.flatnonzero(active)
         if len(rows) == 0:
             break
-        res = state.kin.residual(X[rows], [r[rows] for r in rel])
+        res = kin.residual(X[rows], [r[rows] for r in rel])
         x = X[rows][:, idx]
         Jt = np.swapaxes(res.J, 1, 2)
         H = Jt @ res.J
-        H[:, diag, diag] += ctx.damping + ctx.prior + ctx.smooth
-        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx]) + ctx.smooth * (x - anchor[rows])
+        H[:, diag, diag] += ctx.damping + ctx.prior + smooth
+        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx])
+        if smooth:
+            g += smooth * (x - anchor[rows])
         if soft is not None:
             w, lo, hi = soft
             over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
@@ -269,8 +301,25 @@ def _agrees(ctx: _Context, chain, Q, a: int, state) -> np.ndarray:
         step = np.abs(dq).max(axis=1)
         dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None]
         X[np.ix_(rows, idx)] = x + dq
-        state.iterations += len(rows)
+        its += len(rows)
         active[rows[step < ctx.tol]] = False
+    r = kin.residual(X, rel, jacobian=False).r
+    return X, np.einsum("ij,ij->i", r, r), its
+
+
+KNOT_ITERATIONS = 5  # LM steps at each coarse frame: only the start of the relaxation
+AGREE_RAD = 1e-4  # a frame-by-frame LM from the relaxed frame before lands this close: the same solution
+
+
+def _agrees(ctx: _Context, chain, Q, a: int, state) -> np.ndarray:
+    """[T - a] for each frame t >= a: whether the frame-by-frame LM (its step limit, started from and
+    smoothed towards the relaxed frame t - 1) lands within AGREE_RAD of the relaxed frame t."""
+    idx = chain.idx
+    X0 = Q[a:].copy()
+    anchor = Q[a - 1 : -1, idx].copy()
+    X0[:, idx] = anchor
+    X, _, its = _lm_rows(ctx, chain, state.kin, X0, np.arange(a, len(Q)), anchor, ctx.smooth, ctx.max_iterations)
+    state.iterations += its
     return np.abs(X[:, idx] - Q[a:, idx]).max(axis=1) < AGREE_RAD
 
 
