@@ -298,8 +298,8 @@ def print_per_second(rows: list[dict]) -> None:
     print("|---|---|---|" + "---:|" * len(windows))
     keys = list(dict.fromkeys((r["robot"], r["method"]) for r in rows))
     for robot_name, method_name in keys:
-        part = {r["window_s"]: r for r in rows if (r["robot"], r["method"]) == (robot_name, method_name)}
-        part = {w: r for w, r in part.items() if not r["half"] and "solve" in r}
+        mine = [r for r in rows if (r["robot"], r["method"]) == (robot_name, method_name)]
+        part = {r["window_s"]: r for r in mine if not r["half"] and "solve" in r}
         for stage in STAGES:
             cells = []
             for w in windows:
