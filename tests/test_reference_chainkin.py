@@ -44,22 +44,25 @@ def test_chain_residuals_and_jacobians_are_pinocchios(name):
             assert np.allclose(batch.J[t], J, atol=1e-8), chain.name
 
 
-@pytest.mark.parametrize("name", ["talos", "g1"])
-def test_coarse_solve_is_the_frame_by_frame_solve(name, clips_dir):
-    """solve_joints' relaxation (coarse=16) against the definition (coarse=1) on 4 s of a real clip:
-    the same frames within AGREE_RAD, the same branch switches."""
+@pytest.mark.parametrize(
+    ("name", "clip", "start", "end", "switches"),
+    [("talos", "cmu_02_05", 0.0, 3.0, 0), ("g1", "cmu_05_04", 5.0, 7.5, 1)],  # G1: a branch switch inside
+)
+def test_coarse_solve_is_the_frame_by_frame_solve(name, clip, start, end, switches, clips_dir):
+    """solve_joints' relaxation (coarse=16) against the definition (coarse=1) on real clips: the same
+    frames within AGREE_RAD, the same branch switches."""
     from bench.clips import load_clip
     from bench.reference import joint_problem
     from bench.reference.joints import AGREE_RAD, solve_joints
     from bench.robots import load_robot
 
     robot = load_robot(name)
-    human = load_clip(next(clips_dir.glob("cmu_02_05*.bvh"))).window(0.0, 4.0)
+    human = load_clip(next(clips_dir.glob(f"{clip}*.bvh"))).window(start, end)
     jp = joint_problem(human, robot)
     lim = robot.limits
     kw = dict(q_init=jp.q_init, q_min=lim.q_min, q_max=lim.q_max, q_rest=jp.q_rest)
     exact = solve_joints(robot.upper_model, jp.tasks, jp.rel, jp.q_tpose, coarse=1, **kw)
     fast = solve_joints(robot.upper_model, jp.tasks, jp.rel, jp.q_tpose, coarse=16, **kw)
-    assert fast.branch_switches == exact.branch_switches
+    assert exact.branch_switches == fast.branch_switches == switches
     assert np.abs(fast.q - exact.q).max() < 1.5 * AGREE_RAD
     assert np.abs(fast.residual_rad - exact.residual_rad).max() < 1e-4
