@@ -219,16 +219,18 @@ def _solve_chain(ctx: _Context, chain: ChainTask, Q, r2, t0: int, coarse: int, s
             t = end
             continue
         # the frame-by-frame solve would not land on the relaxed frame here (an LM that stops at
-        # its step limit, another basin): follow it frame by frame until it meets the relaxed frames
+        # its step limit, another basin): follow it frame by frame until it meets the relaxed
+        # frames, then make that run's branch searches at once (as over a relaxed run)
+        begin = t
         while t < T:
-            switches = state.switches
-            _track(ctx, chain, Q, r2, [t], state)
-            if state.switches != switches:
-                _solve_chain(ctx, chain, Q, r2, t + 1, coarse, state)
-                return
+            _track(ctx, chain, Q, r2, [t], state, search=False)
             t += 1
             if np.max(np.abs(Q[t - 1, idx] - X[t - 1])) < AGREE_RAD:
                 break
+        switched = _search_run(ctx, chain, Q, r2, begin, t, state)
+        if switched is not None:
+            _solve_chain(ctx, chain, Q, r2, switched + 1, coarse, state)
+            return
 
 
 def _search_run(ctx: _Context, chain, Q, r2, a: int, b: int, state) -> int | None:
@@ -308,7 +310,7 @@ def _lm_rows(ctx: _Context, chain, kin, X0, frames, anchor, smooth: float, cap: 
 
 
 KNOT_ITERATIONS = 5  # LM steps at each coarse frame: only the start of the relaxation
-AGREE_RAD = 1e-4  # a frame-by-frame LM from the relaxed frame before lands this close: the same solution
+AGREE_RAD = 3e-5  # a frame-by-frame LM from the relaxed frame before lands this close: the same solution
 
 
 def _agrees(ctx: _Context, chain, Q, a: int, state) -> np.ndarray:
