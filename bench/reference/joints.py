@@ -51,7 +51,7 @@ class ChainTask(NamedTuple):
 class JointSolution(NamedTuple):
     q: np.ndarray  # [T, J]
     residual_rad: np.ndarray  # [T] RMS orientation error over the bones
-    iterations: int
+    iterations: int  # LM steps, per frame (a step of many frames at once counts once for each)
     branch_switches: int = 0  # chain solves that moved to another IK branch (a jump in q_c)
 
 
