@@ -1,6 +1,7 @@
 """Replay saved motions under each controller and print one JSON line per motion x controller.
 
     python benchmarks/replay_controllers.py MOTIONS_DIR_OR_FILES... [--controllers held,wbc] [--out FILE.jsonl]
+        [--wbc KEY=VALUE]...   # a WbcConfig field for `wbc` (--wbc governor=false, --wbc gains.w_upper=100)
 
 Used for issue 14's figures: every alm plan of the public clips (`mimicbench run --methods alm
 --out DIR`, then DIR/motions) replayed under `held` and `wbc`; `--summary FILE.jsonl` prints the
@@ -40,26 +41,44 @@ def motions(paths: list[str]) -> list[Path]:
 
 
 def upper_rmse_until(series, t_end: float | None) -> float:
-    """Upper-body joint RMSE over the motion, up to t_end (s from the start of the replay)."""
+    """Upper-body joint RMSE over the motion, up to t_end (s from the start of the motion, as a
+    row's fall_time_s; the series' times count from the start of the replay)."""
     t = series.times
     keep = (t >= series.settle_s) & (t <= series.settle_s + series.motion_s)
     if t_end is not None:
-        keep &= t <= t_end
+        keep &= t <= series.settle_s + t_end
     return float(np.sqrt(np.mean((series.q[keep] - series.q_ref[keep]) ** 2))) if keep.any() else float("nan")
 
 
-def run(paths: list[str], controllers: list[str], out) -> None:
+def wbc_config(settings: list[str]):
+    """The `wbc` controller with WbcConfig fields set from KEY=VALUE (JSON values: true, 0.05, null)."""
+    from bench.replay.controllers.wbc import Wbc, WbcConfig
+    from bench.replay.controllers.wbc_qp import Gains
+
+    values, gains = {}, {}
+    for item in settings:
+        key, _, value = item.partition("=")
+        if key.startswith("gains."):  # a Gains field: gains.w_upper=100
+            gains[key.removeprefix("gains.")] = json.loads(value)
+        else:
+            values[key] = json.loads(value)
+    return Wbc(WbcConfig(**values, gains=Gains(**gains)))
+
+
+def run(paths: list[str], controllers: list[str], out, wbc_settings: list[str] = ()) -> None:
     from bench.motion import load_motion
     from bench.replay import replay
     from bench.robots import load_robot
+
+    wbc = wbc_config(list(wbc_settings)) if wbc_settings else "wbc"
 
     for path in motions(paths):
         motion = load_motion(path)[0]
         robot = load_robot(motion.robot)
         held_fall = None
         for ctl in controllers:
-            t0 = time.perf_counter()
-            res = replay(robot, motion, controller=ctl)
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = replay(robot, motion, controller=wbc if ctl == "wbc" else ctl)
             m = res.metrics
             row = {"motion": path.name, "clip": motion.clip, "robot": robot.name, "method": motion.method}
             row["controller"] = ctl
@@ -69,7 +88,7 @@ def run(paths: list[str], controllers: list[str], out) -> None:
                 held_fall = m["fall_time_s"] if m["fell"] else None
             # tracking over the time the first controller stayed up (issue 14's comparison window)
             row["joint_rmse_while_first_up_rad"] = upper_rmse_until(res.series, held_fall)
-            row["wall_s"] = time.perf_counter() - t0
+            row["wall_s"], row["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
             print(json.dumps(row), file=out, flush=True)
 
 
@@ -105,15 +124,16 @@ def main() -> None:
     ap.add_argument("--controllers", default="held,wbc")
     ap.add_argument("--out", default=None)
     ap.add_argument("--summary", default=None)
+    ap.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     if a.summary:
         summary(a.summary)
         return
     if a.out is None:
-        run(a.paths, a.controllers.split(","), sys.stdout)
+        run(a.paths, a.controllers.split(","), sys.stdout, a.wbc)
         return
     with open(a.out, "a") as out:
-        run(a.paths, a.controllers.split(","), out)
+        run(a.paths, a.controllers.split(","), out, a.wbc)
 
 
 if __name__ == "__main__":

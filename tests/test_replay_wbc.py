@@ -4,6 +4,8 @@ controller registered from outside."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -275,3 +277,61 @@ def sol_ok(pol, q, v) -> bool:
     upper = (pol.tl.q[0], pol.tl.qd[0], pol.tl.qdd[0])
     com = tuple(c[0] for c in pol.com_ref)
     return pol.qp.solve(q, v, pol.feet_ref, com, pol.pelvis_ref, upper, pol.legs_ref).ok
+
+
+def test_the_governor_gives_up_arm_tracking_only_where_the_soles_cannot_carry_it():
+    """Both shoulders asked to accelerate: at 20 rad/s^2 the QP gives the plan's acceleration (the
+    governed reference stays the plan); at 2000 rad/s^2 (far beyond what the soles' centre of
+    pressure can balance) it gives up most of it and keeps the feet; the policy integrates what it
+    gave up into the reference its actuators track."""
+    pol, tl, q = _policy("g1")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q)
+    feet = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    com = tuple(c[0] for c in pol.com_ref)
+    shoulders = [i for i, n in enumerate(pol.rm.layout.tracked_joints) if "shoulder_pitch" in n]
+    v = np.zeros(model.nv)
+    got = {}
+    for demand in (20.0, 2000.0):
+        qdd = tl.qdd[0].copy()
+        qdd[shoulders] = demand
+        sol = qp.solve(q, v, feet, com, pol.pelvis_ref, (tl.q[0], tl.qd[0], qdd), pol.legs_ref, (tl.q[0], tl.qd[0]))
+        assert sol.ok and np.all(sol.forces[:, 2] >= -1e-9)
+        got[demand] = sol.a[qp.upper_v][shoulders]
+        feet_residual = np.linalg.norm(qp.D[:12] @ sol.a - qp.bd[:12])
+        assert feet_residual < 0.2  # the feet held (rad/s^2, m/s^2)
+    np.testing.assert_allclose(got[20.0], 20.0, rtol=1e-3)
+    assert np.all(got[2000.0] < 1000.0)
+    # the policy: what the QP gave up becomes the governed reference's offset from the plan
+    qpos = np.asarray(load_robot("g1").mj.standing_qpos, float)
+    u0 = pol(0, qpos, np.zeros(pol.rm.model.nv))
+    np.testing.assert_allclose(u0[pol.rm.act_pos], tl.q[0])  # no offset yet
+    np.testing.assert_allclose(pol.offset[2], pol.accel[pol.tracked] - tl.qdd[0])
+    dt, off = tl.dt, pol.offset.copy()
+    u1 = pol(1, qpos, np.zeros(pol.rm.model.nv))  # between solves: the offset moves on
+    np.testing.assert_allclose(u1[pol.rm.act_pos], tl.q[1] + off[0])
+    np.testing.assert_allclose(pol.offset[1], off[1] + off[2] * dt)
+
+
+def test_corners_off_the_floor_carry_no_force():
+    """A sole whose reference is pitched 0.1 rad: the corners that stand more than 5 mm above the
+    reference's carry nothing, the others the weight; without the check every corner carries."""
+    pol, tl, q = _policy("g1")
+    model, qp = pol.model, pol.qp
+    pin.framesForwardKinematics(model, qp.data, q)
+    here = [pin.SE3(qp.data.oMf[f]) for f in qp.feet]
+    pitched = [pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.1, 0.0) @ here[0].rotation, here[0].translation), here[1]]
+    com = tuple(c[0] for c in pol.com_ref)
+    args = (q, np.zeros(model.nv), pitched, com, pol.pelvis_ref, (tl.q[0], tl.qd[0], tl.qdd[0]), pol.legs_ref)
+    sol = qp.solve(*args)
+    corners = qp.corners[0] @ here[0].rotation.T + here[0].translation
+    ref = qp.corners[0] @ pitched[0].rotation.T + pitched[0].translation
+    lifted = corners[:, 2] - ref[:, 2] > Gains().corner_lift_m
+    assert 0 < lifted.sum() < len(lifted)
+    np.testing.assert_array_equal(qp.lifted[: len(lifted)], lifted)
+    assert sol.ok and np.all(np.abs(sol.forces[: len(lifted)][lifted]) < 1e-9)
+    assert sol.forces[:, 2].sum() == pytest.approx(load_robot("g1").mass_kg * 9.81, rel=0.05)
+    qp.g = dataclasses.replace(qp.g, corner_lift_m=None)
+    qp.lifted[:] = False
+    free = qp.solve(*args)
+    assert free.ok and free.forces[: len(lifted)][lifted, 2].max() > 1.0

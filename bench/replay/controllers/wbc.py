@@ -19,6 +19,7 @@ previous torque.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +45,12 @@ class WbcConfig:
     zmp_clamp: bool = False  # limit the centre of mass's acceleration to a ZMP inside the soles (off: it tipped
     # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
+    # the reference governor: the upper body's actuators track the plan as governed by the QP (its
+    # upper-body acceleration integrated), so that the QP can give up arm tracking where the soles
+    # cannot carry the plan (the feet's task far above the upper body's) and the arms come back to
+    # the plan at kp_governor (1/s^2, critically damped) once they can; False: the plan itself
+    governor: bool = True
+    kp_governor: float = 100.0
     # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
     # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
     # centre of mass (kp_upper_balance, w_upper_balance); None: never. Off: at 0.05 it rescued
@@ -105,9 +112,14 @@ class WbcPolicy:
         effort[self.tracked], effort[self.held] = rm.tracked_limit, rm.held_limit
         corners = [np.asarray(s.corners, float) for s in robot.soles]
         edges = pyramid_edges(config.friction_share * float(robot.spec.mujoco.friction[0]))
-        self.qp = TaskSpaceId(
-            model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, config.gains
-        )
+        gains = config.gains
+        self.governor = config.governor and config.upper_pd
+        if self.governor:  # the upper-body task's PD acts on the governed reference's offset
+            gains = dataclasses.replace(gains, kp_upper=config.kp_governor)
+        self.qp = TaskSpaceId(model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, gains)
+        # the governed reference minus the plan (upper joints): offset, its rate and acceleration
+        self.offset = np.zeros((3, len(self.tracked)))
+        self.offset_max = 0.0
         self.legs_ref = np.asarray(mj_layout.standing_qpos, float)[self.mj_qadr[self.held]]
         self.pelvis_ref = wb.base0.rotation.copy()
         coarse = setup.coarse
@@ -165,7 +177,12 @@ class WbcPolicy:
         u[self.pos_acts] = qpos[self.pos_qadr]
         u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
         if self.upper_pd:
-            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k], self.tl.qd[k]
+            off = self.offset
+            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k] + off[0], self.tl.qd[k] + off[1]
+            if self.governor:  # on to the next step (semi-implicit Euler)
+                dt = self.tl.dt
+                off[1] += off[2] * dt
+                off[0] += off[1] * dt
         return u.copy()
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -182,13 +199,17 @@ class WbcPolicy:
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
         legs_ref = self.legs_ref if self.plan_legs is None else self.plan_legs[k]
-        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, legs_ref)
+        governed = (tl.q[k] + self.offset[0], tl.qd[k] + self.offset[1]) if self.governor else None
+        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, legs_ref, governed)
         if self.upper_pd and self.cfg.balance_first_tilt_rad is not None:
             self._balance_first(k)
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]
             self.accel_dt = self.accel[self.both] * self.tl.dt
+            if self.governor:
+                self.offset[2] = self.accel[self.tracked] - tl.qdd[k]
+                self.offset_max = max(self.offset_max, float(np.abs(self.offset[0]).max()))
             self.torque_active += sol.torque_bound_active
             self.friction_active += sol.friction_bound_active
         else:
@@ -204,7 +225,7 @@ class WbcPolicy:
             for f, ref in zip(self.qp.feet, self.feet_ref, strict=True)
         )
         if tilt > self.cfg.balance_first_tilt_rad:
-            self.upper_pd = False
+            self.upper_pd = self.governor = False
             self.balance_first_s = k * self.tl.dt
             self.qp.set_upper_task(self.cfg.kp_upper_balance, self.cfg.w_upper_balance)
 
@@ -222,6 +243,8 @@ class WbcPolicy:
             "wbc_com_shift_max_m": float(np.abs(self.com.shift).max()) if len(self.com.shift) else 0.0,
             # when the controller put balance before upper-body tracking (s from the replay's start; None: never)
             "wbc_balance_first_s": self.balance_first_s,
+            # the most the governed upper-body reference departed from the plan (rad, any joint)
+            "wbc_governor_offset_max_rad": self.offset_max,
         }
 
 

@@ -39,7 +39,12 @@ class Gains:
     w_foot: float = 1e6
     w_com: float = 10.0
     w_pelvis: float = 10.0
-    w_upper: float = 100.0
+    # the upper body below the balance tasks (TSID's order: feet, centre of mass, pelvis, then
+    # the plan's upper body): where the hips or the soles cannot carry the plan, the QP slows the
+    # arms and the torso (the controller's governed reference) rather than let the pelvis or
+    # the centre of mass go; at 100 Talos punch fell at 7.2 s with its hip pitch torques at the
+    # limit, at 1 it stands with the tracking of held (measured on the public clips' alm plans)
+    w_upper: float = 1.0
     w_legs: float = 1e-2
     w_force: float = 1e-3  # on the corner edge weights (in units of an even share of the weight)
     w_accel: float = 1e-6  # regularisation of every acceleration
@@ -57,6 +62,10 @@ class Gains:
     # set Talos's wrists oscillating (a fall 2.5 s into a walk that held stands through)
     kp_upper: float = 0.0
     kp_legs: float = 50.0
+    # a sole corner this far above where it stood (m) is off the floor: it carries no force (the
+    # QP otherwise puts the push on a heel that has lifted, and the foot it means to hold flat
+    # tips over its edge; a real robot knows it from its ankle force sensors); None: never
+    corner_lift_m: float | None = 0.005
 
     def kd(self, kp: float) -> float:
         return 2.0 * np.sqrt(kp)  # critically damped
@@ -122,11 +131,20 @@ class TaskSpaceId:
         self.sense = np.zeros(nb + nv, dtype=np.int32)
         self.sense[nb : nb + 6] = 5  # equalities
         self.warm = self.sense.copy()
+        self.free = self.sense != 5  # the inequalities
+        self.solver: daqp.Model | None = None  # DAQP's workspace (self._daqp)
         n_dense = 6 * len(foot_frames) + 6
         self.D = np.zeros((n_dense, nv))  # the dense task rows: feet, centre of mass, angular momentum
         self.bd = np.zeros(n_dense)
         self.wd = np.r_[np.full(6 * len(foot_frames), g.w_foot), np.full(3, g.w_com), np.full(3, g.w_angmom)]
         self.Jc = np.empty((self.K, 3, nv))  # corner Jacobians, world axes
+        # per foot [3 C, 6]: each corner's [I, -[c]x], its velocity from the frame's (local axes)
+        self.corner_maps = [
+            np.concatenate([np.hstack([np.eye(3), -np.einsum("ijk,j->ik", LEVI_CIVITA, c)]) for c in cs])
+            for cs in self.corners
+        ]
+        self.lifted = np.zeros(self.K, dtype=bool)  # the corners off the floor (Gains.corner_lift_m)
+        self.was_lifted = False
         self.target = np.zeros(nv)  # the selection tasks' acceleration targets
         self.il = np.tril_indices(nv, -1)
         s, kp = g.kp_foot_slide, g.kp_foot
@@ -147,8 +165,11 @@ class TaskSpaceId:
         pelvis_ref: np.ndarray,
         upper_ref: tuple[np.ndarray, np.ndarray, np.ndarray],
         legs_ref: np.ndarray,
+        upper_state: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Solution:
-        """The torques for state (q, v) (pinocchio) and the references of each task."""
+        """The torques for state (q, v) (pinocchio) and the references of each task; the upper
+        body's PD feedback acts on `upper_state` (q, qd of the upper joints) where given (the
+        controller's governed reference), on the measured joints otherwise."""
         model, data, nb, nv = self.model, self.data, self.nb, self.nv
         pin.computeAllTerms(model, data, q, v)  # M (upper triangle), h, joint Jacobians, centre of mass
         M = data.M
@@ -162,14 +183,14 @@ class TaskSpaceId:
         L = data.hg.angular / self.mass
         pin.centerOfMass(model, data, q, v, np.zeros(nv))  # the drifts J'v (data.a with a = 0)
         pin.updateFramePlacements(model, data)
-        slide = self._feet(feet_ref)
+        slide = self._feet(feet_ref, v)
         if self.follow_feet:
             c_ref = com_ref[0].copy()
             c_ref[:2] += slide
             com_ref = (c_ref, *com_ref[1:])
         self.bd[-6:-3] = self.com_acceleration(com, vcom, com_ref) - data.acom[0]
         self.bd[-3:] = -self.g.kd_angmom * L - L_drift
-        self._selection_targets(q, v, pelvis_ref, upper_ref, legs_ref)
+        self._selection_targets(q, v, pelvis_ref, upper_ref, legs_ref, upper_state)
         D, wd = self.D, self.wd
         Haa = self.H[nb:, nb:]
         np.matmul(D.T, wd[:, None] * D, out=Haa)
@@ -179,15 +200,19 @@ class TaskSpaceId:
         G = np.matmul(self.edges, self.Jc).reshape(nb, nv).T
         self.dyn[:, :nb] = -self.force_unit * G
         self.dyn[:, nb:] = M
+        if self.lifted.any() or self.was_lifted:  # the lifted corners' edge weights bounded at 0
+            self.hi[:nb] = np.where(np.repeat(self.lifted, len(self.edges)), 0.0, np.inf)
+            self.warm[:nb][(self.warm[:nb] == 1) & np.isinf(self.hi[:nb])] = 0  # a corner back on the floor
+            self.was_lifted = bool(self.lifted.any())
         self.lo[nb : nb + 6] = self.hi[nb : nb + 6] = -h[:6]
         self.lo[nb + 6 :] = -self.effort - h[6:]
         self.hi[nb + 6 :] = self.effort - h[6:]
         t0 = time.perf_counter()
         # warm start: the previous solve's active set
-        x, _, flag, info = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.warm)
+        x, flag, info = self._daqp(self.warm)
         if flag < 1:  # a stale active set DAQP could not repair: once more from cold
             self.warm[:] = self.sense
-            x, _, flag, info = daqp.solve(self.H, self.f, self.dyn, self.hi, self.lo, self.warm)
+            x, flag, info = self._daqp(self.warm)
         solve_s = time.perf_counter() - t0
         self._keep_active_set(info["lam"] if flag >= 1 else None)
         if flag < 1:
@@ -197,6 +222,17 @@ class TaskSpaceId:
         forces = x[:nb].reshape(self.K, len(self.edges)) @ self.edges * self.force_unit
         return Solution(True, tau, forces, solve_s, *self._active(tau, forces), x[nb:].copy())
 
+    def _daqp(self, sense: np.ndarray) -> tuple[np.ndarray, int, dict]:
+        """DAQP on the QP as it stands, from the active set `sense`: one workspace, set up at the
+        first solve and updated in place after (no allocation; the same solution as daqp.solve)."""
+        if self.solver is None:
+            self.solver = daqp.Model()
+            self.solver.setup(self.H, self.f, self.dyn, self.hi, self.lo, sense)
+        else:
+            self.solver.update(H=self.H, f=self.f, A=self.dyn, bupper=self.hi, blower=self.lo, sense=sense)
+        x, _, flag, info = self.solver.solve()
+        return x, flag, info
+
     def _keep_active_set(self, lam: np.ndarray | None) -> None:
         """The next solve's starting active set: the constraints whose multiplier is non-zero
         (DAQP's sense flags: 1 active at the upper bound, 3 at the lower; equalities stay 5)."""
@@ -204,33 +240,36 @@ class TaskSpaceId:
         w[:] = self.sense
         if lam is None:
             return
-        free = self.sense != 5
+        free = self.free
         w[free & (lam > 0)] = 1
         w[free & (lam < 0)] = 3
 
-    def _feet(self, feet_ref: list[pin.SE3]) -> np.ndarray:
+    def _feet(self, feet_ref: list[pin.SE3], v: np.ndarray) -> np.ndarray:
         """Each foot's task rows (6-D, PD toward its reference, local axes) and its corners'
         Jacobians; returns the feet's mean horizontal slide from their references [2]."""
         model, data, g = self.model, self.data, self.g
         k = 0
         slide = np.zeros(2)
         for i, (f, cs, ref) in enumerate(zip(self.feet, self.corners, feet_ref, strict=True)):
-            rows = slice(6 * i, 6 * i + 6)
-            self.D[rows] = pin.getFrameJacobian(model, data, f, pin.LOCAL)
+            rows, oMf = slice(6 * i, 6 * i + 6), data.oMf[f]
+            J = self.D[rows]
+            J[:] = pin.getFrameJacobian(model, data, f, pin.LOCAL)
             drift = pin.getFrameAcceleration(model, data, f, pin.LOCAL).vector
-            vf = pin.getFrameVelocity(model, data, f, pin.LOCAL).vector
-            err = pin.log6(ref.actInv(data.oMf[f])).vector
-            self.bd[rows] = -self.kp_foot * err - g.kd(g.kp_foot) * vf - drift
-            slide += (data.oMf[f].translation[:2] - ref.translation[:2]) / len(self.feet)
-            Jw = pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
-            r = cs @ data.oMf[f].rotation.T  # [C, 3] the corners from the frame, world axes
-            # a corner's velocity v + w x r: J_corner = J_lin - [r]x J_ang ([r]x = LEVI_CIVITA . r)
-            skew = np.einsum("ijk,cj->cik", LEVI_CIVITA, r)
-            self.Jc[k : k + len(cs)] = Jw[:3] - skew @ Jw[3:]
-            k += len(cs)
+            err = pin.log6(ref.actInv(oMf)).vector
+            self.bd[rows] = -self.kp_foot * err - g.kd(g.kp_foot) * (J @ v) - drift
+            R, p = oMf.rotation, oMf.translation
+            slide += (p[:2] - ref.translation[:2]) / len(self.feet)
+            # a corner c's velocity v + w x c (local axes) = [I, -[c]x] J_local, turned to world axes
+            C = len(cs)
+            np.matmul(R, (self.corner_maps[i] @ J).reshape(C, 3, -1), out=self.Jc[k : k + C])
+            if g.corner_lift_m is not None:
+                z = cs @ R[2] + p[2]
+                z_ref = cs @ ref.rotation[2] + ref.translation[2]
+                self.lifted[k : k + C] = z - z_ref > g.corner_lift_m
+            k += C
         return slide
 
-    def _selection_targets(self, q, v, pelvis_ref, upper_ref, legs_ref) -> None:
+    def _selection_targets(self, q, v, pelvis_ref, upper_ref, legs_ref, upper_state=None) -> None:
         """The accelerations the pelvis (base angular), upper-body and leg tasks ask for (PD)."""
         g, t = self.g, self.target
         R = pin.Quaternion(q[3:7]).toRotationMatrix()  # xyzw
@@ -238,7 +277,10 @@ class TaskSpaceId:
         qu, qdu, qddu = upper_ref
         qv = q[7:]  # every joint after the free flyer is one-dof: idx_q = idx_v + 1
         up, kp = self.upper_v, g.kp_upper
-        t[up] = qddu + kp * (qu - qv[up - 6]) + g.kd(kp) * (qdu - v[up])
+        if upper_state is None:
+            t[up] = qddu + kp * (qu - qv[up - 6]) + g.kd(kp) * (qdu - v[up])
+        else:
+            t[up] = qddu + kp * (qu - upper_state[0]) + g.kd(kp) * (qdu - upper_state[1])
         legs, kp = self.legs_v, g.kp_legs
         t[legs] = kp * (legs_ref - qv[legs - 6]) - g.kd(kp) * v[legs]
 
