@@ -301,7 +301,7 @@ def test_the_governor_gives_up_arm_tracking_only_where_the_soles_cannot_carry_it
         feet_residual = np.linalg.norm(qp.D[:12] @ sol.a - qp.bd[:12])
         assert feet_residual < 0.2  # the feet held (rad/s^2, m/s^2)
     np.testing.assert_allclose(got[20.0], 20.0, rtol=1e-3)
-    assert np.all(got[2000.0] < 1000.0)
+    assert np.all(got[2000.0] < 0.9 * 2000.0)  # part given up (at w_upper 100, the arms above the centre of mass)
     # the policy: what the QP gave up becomes the governed reference's offset from the plan
     qpos = np.asarray(load_robot("g1").mj.standing_qpos, float)
     u0 = pol(0, qpos, np.zeros(pol.rm.model.nv))
@@ -311,6 +311,9 @@ def test_the_governor_gives_up_arm_tracking_only_where_the_soles_cannot_carry_it
     u1 = pol(1, qpos, np.zeros(pol.rm.model.nv))  # between solves: the offset moves on
     np.testing.assert_allclose(u1[pol.rm.act_pos], tl.q[1] + off[0])
     np.testing.assert_allclose(pol.offset[1], off[1] + off[2] * dt)
+    pol.offset[:2, 0] = (0.7, 1.0)  # past the bound: held at it, stopped
+    pol(2, qpos, np.zeros(pol.rm.model.nv))
+    assert pol.offset[0, 0] == pytest.approx(pol.cfg.max_offset_rad) and pol.offset[1, 0] == 0.0
 
 
 def test_corners_off_the_floor_carry_no_force():
@@ -335,3 +338,25 @@ def test_corners_off_the_floor_carry_no_force():
     qp.lifted[:] = False
     free = qp.solve(*args)
     assert free.ok and free.forces[: len(lifted)][lifted, 2].max() > 1.0
+
+
+@pytest.mark.parametrize(
+    "name, trunk",
+    [
+        ("talos", ["torso_1_joint", "torso_2_joint"]),
+        ("g1", ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]),
+    ],
+)
+def test_the_trunk_is_the_joints_on_the_way_to_both_hands(name, trunk):
+    """The trunk's joints (found from the hands' kinematic chains) get the trunk's weight in the
+    upper-body task, the arms the upper body's."""
+    from bench.replay.controllers.wbc import trunk_joints
+
+    pol, _, _ = _policy(name)
+    names = list(load_robot(name).joint_names)
+    assert [names[i] for i in trunk_joints(pol.model, load_robot(name))] == trunk
+    g, w = pol.qp.g, pol.qp.diag_w
+    np.testing.assert_allclose(w[pol.qp.trunk_v], g.w_trunk + g.w_accel)
+    arms = np.setdiff1d(pol.qp.upper_v, pol.qp.trunk_v)
+    assert len(arms) > 8
+    np.testing.assert_allclose(w[arms], g.w_upper + g.w_accel)

@@ -51,6 +51,7 @@ class WbcConfig:
     # the plan at kp_governor (1/s^2, critically damped) once they can; False: the plan itself
     governor: bool = True
     kp_governor: float = 100.0
+    max_offset_rad: float = 0.5  # the governed reference stays this close to the plan
     # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
     # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
     # centre of mass (kp_upper_balance, w_upper_balance); None: never. Off: at 0.05 it rescued
@@ -116,7 +117,10 @@ class WbcPolicy:
         self.governor = config.governor and config.upper_pd
         if self.governor:  # the upper-body task's PD acts on the governed reference's offset
             gains = dataclasses.replace(gains, kp_upper=config.kp_governor)
-        self.qp = TaskSpaceId(model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, gains)
+        trunk = 6 + np.intersect1d(self.tracked, trunk_joints(model, robot))
+        self.qp = TaskSpaceId(
+            model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, gains, trunk
+        )
         # the governed reference minus the plan (upper joints): offset, its rate and acceleration
         self.offset = np.zeros((3, len(self.tracked)))
         self.offset_max = 0.0
@@ -183,7 +187,17 @@ class WbcPolicy:
                 dt = self.tl.dt
                 off[1] += off[2] * dt
                 off[0] += off[1] * dt
+                self._bound_offset()
         return u.copy()
+
+    def _bound_offset(self) -> None:
+        """The governed reference within max_offset_rad of the plan, stopped where it reaches it
+        (no wind-up: a joint held at its limit or an arm the QP keeps giving up stays bounded)."""
+        off, m = self.offset, self.cfg.max_offset_rad
+        out = np.abs(off[0]) > m
+        if out.any():
+            off[0, out] = np.sign(off[0, out]) * m
+            off[1, out] = 0.0
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
         q, v = self.state(qpos, qvel)
@@ -246,6 +260,17 @@ class WbcPolicy:
             # the most the governed upper-body reference departed from the plan (rad, any joint)
             "wbc_governor_offset_max_rad": self.offset_max,
         }
+
+
+def trunk_joints(model: pin.Model, robot) -> np.ndarray:
+    """The joints (indices after the free flyer) on the way from the pelvis to both hands: the
+    torso / waist joints that carry the whole upper body."""
+    chains = []
+    for key in ("left_hand", "right_hand"):
+        joint = model.frames[model.getFrameId(robot.keypoint_frames[key])].parentJoint
+        chains.append(set(model.supports[joint]))
+    common = sorted(j for j in set.intersection(*chains) if j > 1)  # 0: the universe, 1: the free flyer
+    return np.array([model.joints[j].idx_v - 6 for j in common], dtype=int)
 
 
 register(Wbc())

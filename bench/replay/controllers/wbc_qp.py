@@ -39,12 +39,14 @@ class Gains:
     w_foot: float = 1e6
     w_com: float = 10.0
     w_pelvis: float = 10.0
-    # the upper body below the balance tasks (TSID's order: feet, centre of mass, pelvis, then
-    # the plan's upper body): where the hips or the soles cannot carry the plan, the QP slows the
-    # arms and the torso (the controller's governed reference) rather than let the pelvis or
-    # the centre of mass go; at 100 Talos punch fell at 7.2 s with its hip pitch torques at the
-    # limit, at 1 it stands with the tracking of held (measured on the public clips' alm plans)
-    w_upper: float = 1.0
+    w_upper: float = 100.0
+    # the trunk (the joints on the way to both hands: torso, waist) below the balance tasks
+    # (TSID's order: feet, centre of mass, pelvis, then the trunk's tracking): where the hips or
+    # the soles cannot carry the plan the QP slows the trunk (the controller's governed reference)
+    # rather than let the pelvis and the centre of mass go. At w_upper (100) Talos punch fell at
+    # 7.2 s with its hip pitch torques at the limit (the torso's swing is what they carry); the
+    # whole upper body at 1 stood it but G1 swordplay, which held stands, fell; None: w_upper
+    w_trunk: float | None = 1.0
     w_legs: float = 1e-2
     w_force: float = 1e-3  # on the corner edge weights (in units of an even share of the weight)
     w_accel: float = 1e-6  # regularisation of every acceleration
@@ -99,6 +101,7 @@ class TaskSpaceId:
         upper_v: np.ndarray,
         legs_v: np.ndarray,
         gains: Gains,
+        trunk_v: np.ndarray = (),
     ):
         self.model, self.data = model, model.createData()
         self.feet = foot_frames
@@ -121,6 +124,10 @@ class TaskSpaceId:
         self.diag_w[3:6] += g.w_pelvis
         self.diag_w[self.upper_v] += g.w_upper
         self.diag_w[self.legs_v] += g.w_legs
+        # the trunk's joints (on the way to both hands) at their own weight (Gains.w_trunk)
+        self.trunk_v = np.asarray(trunk_v, dtype=int)
+        if g.w_trunk is not None:
+            self.diag_w[self.trunk_v] += g.w_trunk - g.w_upper
         self.mass = model_mass(model)
         self.H = np.zeros((self.nx, self.nx))
         self.H[:nb, :nb] = g.w_force * np.eye(nb)
