@@ -9,12 +9,20 @@ track the centre-of-mass reference (bench.replay.controllers.wbc_reference: the 
 mass moved so that its ZMP stays inside the soles, carried along by the feet's slide, with PD
 feedback on the measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
 qdd with PD) and regularise the legs toward standing, within the effort limits and with
-unilateral contact forces inside the friction pyramids at the sole corners. The torque goes to the
-`<joint>_ff` motors; at every 1 kHz step the position actuators are given the measured position
+unilateral contact forces inside the friction pyramids at the sole corners (a corner more than
+5 mm off the floor carries nothing). The torque goes to the
+`<joint>_ff` motors; at every 1 kHz step the legs' position actuators are given the measured position
 (no force) and the velocity actuators the velocity the QP's acceleration reaches by the next step
 (a joint velocity loop that adds nothing when the joint follows the QP); MuJoCo still clamps the
 sum at the effort limit. A QP that fails keeps the
 previous torque.
+
+The upper body's own actuators (the robot's PD, at 1 kHz) track a governed reference: the plan
+plus an offset that integrates what the QP's upper-body acceleration gives up of the plan's (and
+returns to the plan at kp_governor once it can). The trunk's tracking (torso, waist: the joints on
+the way to both hands) ranks below the balance tasks, the arms' above: where the soles or the hips
+cannot carry the plan the QP slows the trunk, and the actuators follow, instead of the pelvis and
+the centre of mass giving way.
 """
 
 from __future__ import annotations
