@@ -54,7 +54,7 @@ class WbcConfig:
     # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
     # the reference governor: the upper body's actuators track the plan as governed by the QP (its
-    # upper-body acceleration integrated), so that the QP can give up arm tracking where the soles
+    # upper-body acceleration integrated), so that the QP can give up upper-body tracking where the soles
     # cannot carry the plan (the feet's task far above the upper body's) and the arms come back to
     # the plan at kp_governor (1/s^2, critically damped) once they can; False: the plan itself
     governor: bool = True
