@@ -186,8 +186,10 @@ class WbcPolicy:
         # velocity the QP's acceleration reaches by the next step: MuJoCo integrates their
         # damping implicitly (an added inertia kv dt, 100x a G1 wrist's), which then adds nothing
         # when the joint accelerates as planned and holds it to that acceleration between solves
-        u[self.pos_acts] = qpos[self.pos_qadr]
-        u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
+        # (the legs only while the upper body's actuators track the plan: they are set below)
+        n = len(self.held) if self.upper_pd else len(self.both)
+        u[self.pos_acts[-n:]] = qpos[self.pos_qadr[-n:]]
+        u[self.vel_acts[-n:]] = qvel[self.vel_dadr[-n:]] + self.accel_dt[-n:]
         if self.upper_pd:
             off = self.offset
             u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k] + off[0], self.tl.qd[k] + off[1]
@@ -202,8 +204,8 @@ class WbcPolicy:
         """The governed reference within max_offset_rad of the plan, stopped where it reaches it
         (no wind-up: a joint held at its limit or an arm the QP keeps giving up stays bounded)."""
         off, m = self.offset, self.cfg.max_offset_rad
-        out = np.abs(off[0]) > m
-        if out.any():
+        if np.abs(off[0]).max() > m:
+            out = np.abs(off[0]) > m
             off[0, out] = np.sign(off[0, out]) * m
             off[1, out] = 0.0
 
