@@ -132,6 +132,7 @@ class WbcPolicy:
         # the governed reference minus the plan (upper joints): offset, its rate and acceleration
         self.offset = np.zeros((3, len(self.tracked)))
         self.offset_max = 0.0
+        self.offset_dv = np.zeros(len(self.tracked))
         self.legs_ref = np.asarray(mj_layout.standing_qpos, float)[self.mj_qadr[self.held]]
         self.pelvis_ref = wb.base0.rotation.copy()
         coarse = setup.coarse
@@ -193,21 +194,20 @@ class WbcPolicy:
         if self.upper_pd:
             off = self.offset
             u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k] + off[0], self.tl.qd[k] + off[1]
-            if self.governor:  # on to the next step (semi-implicit Euler)
-                dt = self.tl.dt
-                off[1] += off[2] * dt
-                off[0] += off[1] * dt
-                self._bound_offset()
+            if self.governor:  # on to the next step (semi-implicit Euler; offset_dv: off[2] dt)
+                off[1] += self.offset_dv
+                off[0] += off[1] * self.tl.dt
+                if np.abs(off[0]).max() > self.cfg.max_offset_rad:
+                    self._bound_offset()
         return u.copy()
 
     def _bound_offset(self) -> None:
         """The governed reference within max_offset_rad of the plan, stopped where it reaches it
         (no wind-up: a joint held at its limit or an arm the QP keeps giving up stays bounded)."""
         off, m = self.offset, self.cfg.max_offset_rad
-        if np.abs(off[0]).max() > m:
-            out = np.abs(off[0]) > m
-            off[0, out] = np.sign(off[0, out]) * m
-            off[1, out] = 0.0
+        out = np.abs(off[0]) > m
+        off[0, out] = np.sign(off[0, out]) * m
+        off[1, out] = 0.0
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
         q, v = self.state(qpos, qvel)
@@ -233,6 +233,7 @@ class WbcPolicy:
             self.accel_dt = self.accel[self.both] * self.tl.dt
             if self.governor:
                 self.offset[2] = self.accel[self.tracked] - tl.qdd[k]
+                self.offset_dv = self.offset[2] * tl.dt
                 self.offset_max = max(self.offset_max, float(np.abs(self.offset[0]).max()))
             self.torque_active += sol.torque_bound_active
             self.friction_active += sol.friction_bound_active
