@@ -19,7 +19,9 @@ s^-2, 3.2 Hz) and the pelvis's (kp 200 s^-2, 2.3 Hz), the centre of mass's is 1.
 250 Hz is 80x the fastest. The upper body's joint PD runs in MuJoCo's actuators at 1 kHz, and
 between solves the legs' velocity actuators hold each joint to the QP's acceleration at 1 kHz.
 1 kHz control gave the same fall on a Talos walk clip as 250 Hz (a fault fixed since by gains,
-not by rate).
+not by rate). 125 Hz (39x the feet's loop) gave the same falls and the same punch tracking on the
+24 alm plans of the default suite (benchmarks/results/wbc_alm_plans.md) at about 1.4x the speed of
+250 Hz; it is not the default because the other methods' plans were not replayed at it.
 """
 
 from __future__ import annotations
