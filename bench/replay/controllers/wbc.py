@@ -9,16 +9,25 @@ track the centre-of-mass reference (bench.replay.controllers.wbc_reference: the 
 mass moved so that its ZMP stays inside the soles, carried along by the feet's slide, with PD
 feedback on the measured centre of mass), keep the pelvis upright, track the plan's upper-body joints (q, qd,
 qdd with PD) and regularise the legs toward standing, within the effort limits and with
-unilateral contact forces inside the friction pyramids at the sole corners. The torque goes to the
-`<joint>_ff` motors; at every 1 kHz step the position actuators are given the measured position
+unilateral contact forces inside the friction pyramids at the sole corners (a corner more than
+5 mm off the floor carries nothing). The torque goes to the
+`<joint>_ff` motors; at every 1 kHz step the legs' position actuators are given the measured position
 (no force) and the velocity actuators the velocity the QP's acceleration reaches by the next step
 (a joint velocity loop that adds nothing when the joint follows the QP); MuJoCo still clamps the
 sum at the effort limit. A QP that fails keeps the
 previous torque.
+
+The upper body's own actuators (the robot's PD, at 1 kHz) track a governed reference: the plan
+plus an offset that integrates what the QP's upper-body acceleration gives up of the plan's (and
+returns to the plan at kp_governor once it can). The trunk's tracking (torso, waist: the joints on
+the way to both hands) ranks below the balance tasks, the arms' above: where the soles or the hips
+cannot carry the plan the QP slows the trunk, and the actuators follow, instead of the pelvis and
+the centre of mass giving way.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +53,13 @@ class WbcConfig:
     zmp_clamp: bool = False  # limit the centre of mass's acceleration to a ZMP inside the soles (off: it tipped
     # Talos on a wave and G1 on a jump clip that stand without it)
     upper_pd: bool = True  # the upper body's position / velocity actuators track the plan (as in held)
+    # the reference governor: the upper body's actuators track the plan as governed by the QP (its
+    # upper-body acceleration integrated), so that the QP can give up upper-body tracking where the soles
+    # cannot carry the plan (the feet's task far above the upper body's) and the arms come back to
+    # the plan at kp_governor (1/s^2, critically damped) once they can; False: the plan itself
+    governor: bool = True
+    kp_governor: float = 100.0
+    max_offset_rad: float = 0.5  # the governed reference stays this close to the plan
     # balance first: once a sole tilts this far (rad) the upper body's actuators stop tracking
     # the plan and the QP owns every joint's torque, the upper body a task below the feet and the
     # centre of mass (kp_upper_balance, w_upper_balance); None: never. Off: at 0.05 it rescued
@@ -105,9 +121,18 @@ class WbcPolicy:
         effort[self.tracked], effort[self.held] = rm.tracked_limit, rm.held_limit
         corners = [np.asarray(s.corners, float) for s in robot.soles]
         edges = pyramid_edges(config.friction_share * float(robot.spec.mujoco.friction[0]))
+        gains = config.gains
+        self.governor = config.governor and config.upper_pd
+        if self.governor:  # the upper-body task's PD acts on the governed reference's offset
+            gains = dataclasses.replace(gains, kp_upper=config.kp_governor)
+        trunk = 6 + np.intersect1d(self.tracked, trunk_joints(model, robot))
         self.qp = TaskSpaceId(
-            model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, config.gains
+            model, wb.foot_frames, corners, edges, effort, 6 + self.tracked, 6 + self.held, gains, trunk
         )
+        # the governed reference minus the plan (upper joints): offset, its rate and acceleration
+        self.offset = np.zeros((3, len(self.tracked)))
+        self.offset_max = 0.0
+        self.offset_dv = np.zeros(len(self.tracked))
         self.legs_ref = np.asarray(mj_layout.standing_qpos, float)[self.mj_qadr[self.held]]
         self.pelvis_ref = wb.base0.rotation.copy()
         coarse = setup.coarse
@@ -162,11 +187,27 @@ class WbcPolicy:
         # velocity the QP's acceleration reaches by the next step: MuJoCo integrates their
         # damping implicitly (an added inertia kv dt, 100x a G1 wrist's), which then adds nothing
         # when the joint accelerates as planned and holds it to that acceleration between solves
-        u[self.pos_acts] = qpos[self.pos_qadr]
-        u[self.vel_acts] = qvel[self.vel_dadr] + self.accel_dt
+        # (the legs only while the upper body's actuators track the plan: they are set below)
+        n = len(self.held) if self.upper_pd else len(self.both)
+        u[self.pos_acts[-n:]] = qpos[self.pos_qadr[-n:]]
+        u[self.vel_acts[-n:]] = qvel[self.vel_dadr[-n:]] + self.accel_dt[-n:]
         if self.upper_pd:
-            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k], self.tl.qd[k]
+            off = self.offset
+            u[self.rm.act_pos], u[self.rm.act_vel] = self.tl.q[k] + off[0], self.tl.qd[k] + off[1]
+            if self.governor:  # on to the next step (semi-implicit Euler; offset_dv: off[2] dt)
+                off[1] += self.offset_dv
+                off[0] += off[1] * self.tl.dt
+                if np.abs(off[0]).max() > self.cfg.max_offset_rad:
+                    self._bound_offset()
         return u.copy()
+
+    def _bound_offset(self) -> None:
+        """The governed reference within max_offset_rad of the plan, stopped where it reaches it
+        (no wind-up: a joint held at its limit or an arm the QP keeps giving up stays bounded)."""
+        off, m = self.offset, self.cfg.max_offset_rad
+        out = np.abs(off[0]) > m
+        off[0, out] = np.sign(off[0, out]) * m
+        off[1, out] = 0.0
 
     def _solve(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
         q, v = self.state(qpos, qvel)
@@ -182,13 +223,18 @@ class WbcPolicy:
         com = tuple(c[k] for c in self.com_ref)
         upper = (tl.q[k], tl.qd[k], tl.qdd[k])
         legs_ref = self.legs_ref if self.plan_legs is None else self.plan_legs[k]
-        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, legs_ref)
+        governed = (tl.q[k] + self.offset[0], tl.qd[k] + self.offset[1]) if self.governor else None
+        sol = self.qp.solve(q, v, self.feet_ref, com, self.pelvis_ref, upper, legs_ref, governed)
         if self.upper_pd and self.cfg.balance_first_tilt_rad is not None:
             self._balance_first(k)
         self.solve_s.append(sol.solve_s)
         if sol.ok:
             self.tau, self.accel = sol.tau, sol.a[6:]
             self.accel_dt = self.accel[self.both] * self.tl.dt
+            if self.governor:
+                self.offset[2] = self.accel[self.tracked] - tl.qdd[k]
+                self.offset_dv = self.offset[2] * tl.dt
+                self.offset_max = max(self.offset_max, float(np.abs(self.offset[0]).max()))
             self.torque_active += sol.torque_bound_active
             self.friction_active += sol.friction_bound_active
         else:
@@ -204,7 +250,7 @@ class WbcPolicy:
             for f, ref in zip(self.qp.feet, self.feet_ref, strict=True)
         )
         if tilt > self.cfg.balance_first_tilt_rad:
-            self.upper_pd = False
+            self.upper_pd = self.governor = False
             self.balance_first_s = k * self.tl.dt
             self.qp.set_upper_task(self.cfg.kp_upper_balance, self.cfg.w_upper_balance)
 
@@ -222,7 +268,20 @@ class WbcPolicy:
             "wbc_com_shift_max_m": float(np.abs(self.com.shift).max()) if len(self.com.shift) else 0.0,
             # when the controller put balance before upper-body tracking (s from the replay's start; None: never)
             "wbc_balance_first_s": self.balance_first_s,
+            # the most the governed upper-body reference departed from the plan (rad, any joint)
+            "wbc_governor_offset_max_rad": self.offset_max,
         }
+
+
+def trunk_joints(model: pin.Model, robot) -> np.ndarray:
+    """The joints (indices after the free flyer) on the way from the pelvis to both hands: the
+    torso / waist joints that carry the whole upper body."""
+    chains = []
+    for key in ("left_hand", "right_hand"):
+        joint = model.frames[model.getFrameId(robot.keypoint_frames[key])].parentJoint
+        chains.append(set(model.supports[joint]))
+    common = sorted(j for j in set.intersection(*chains) if j > 1)  # 0: the universe, 1: the free flyer
+    return np.array([model.joints[j].idx_v - 6 for j in common], dtype=int)
 
 
 register(Wbc())
