@@ -287,6 +287,53 @@ class StandingBody:
         return z
 
 
+def rest_zmp(body: StandingBody, q_upper: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """ZMP [n, 2] of the robot at rest in the upper-body posture q_upper [J] with the pelvis at
+    `offsets` [n, 3] (the legs by inverse kinematics): at rest, the centre of mass's projection."""
+    n = len(offsets)
+    zero = np.zeros_like(offsets)
+    up = (np.tile(q_upper, (n, 1)), np.zeros((n, len(q_upper))), np.zeros((n, len(q_upper))))
+    Q, V, A = body.states(up, (offsets, zero, zero), body.legs(offsets, zero, zero))
+    return body.zmp(body.inverse_dynamics(Q, V, A)[1])
+
+
+class RestBalance(NamedTuple):
+    offset: np.ndarray  # [3] pelvis translation from standing (z = 0)
+    margin_m: float  # the rest ZMP's signed distance to the soles' hull there (+ inside)
+
+
+def balanced_rest(body: StandingBody, q_upper: np.ndarray, margin_m: float, box_m: float) -> RestBalance:
+    """A horizontal pelvis offset that puts the rest ZMP of posture q_upper `margin_m` inside the
+    soles' hull: none when it is already; else the ZMP moved straight toward the hull's centroid
+    until that far inside (the margin is concave along the segment: bisection), reached by Newton
+    steps on the offset (its 2 x 2 Jacobian by differences), |p_x|, |p_y| <= box_m. A rest posture
+    that leans past the soles (a lean held at a clip's end) is held by shifting the hips back, as a
+    person does, rather than refused."""
+    from bench.planzmp import hull_margin
+
+    p = np.zeros(3)
+    z = rest_zmp(body, q_upper, p[None])[0]
+    m0 = float(hull_margin(z[None], body.hull)[0])
+    if m0 >= margin_m:
+        return RestBalance(p, m0)
+    c = body.hull.mean(axis=0)
+    if float(hull_margin(c[None], body.hull)[0]) < margin_m:
+        return RestBalance(p, m0)  # soles too small for that margin anywhere
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if hull_margin((z + mid * (c - z))[None], body.hull)[0] >= margin_m else (mid, hi)
+    target, eps = z + hi * (c - z), 1e-4
+    for _ in range(6):
+        zs = rest_zmp(body, q_upper, p[None] + np.array([[0, 0, 0], [eps, 0, 0], [0, eps, 0]]))
+        err = target - zs[0]
+        if np.abs(err).max() < 1e-6:
+            break
+        p[:2] = np.clip(p[:2] + np.linalg.solve((zs[1:] - zs[0]).T / eps, err), -box_m, box_m)
+    z = rest_zmp(body, q_upper, p[None])[0]
+    return RestBalance(p, float(hull_margin(z[None], body.hull)[0]))
+
+
 def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
     out = np.array(full, copy=True)
     out[rows] = part
@@ -363,9 +410,11 @@ def sample_pelvis(spline, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
 def planned_legs(robot: Any, pelvis: BSpline, times: np.ndarray) -> LegMotion:
     """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
     input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
-    body = StandingBody(robot)
-    pel = sample_pelvis(pelvis, times)
-    legs = body.legs(*pel)
+    return _legs_for(robot, sample_pelvis(pelvis, times))
+
+
+def _legs_for(robot: Any, pel: tuple) -> LegMotion:
+    legs = StandingBody(robot).legs(*pel)
     return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
 
 
@@ -393,12 +442,26 @@ def pelvis_spline(motion: Any):
 def timeline_legs(robot: Any, motion: Any, tl: Any) -> LegMotion | None:
     """A whole-body motion's pelvis and legs at every step of a replay timeline (bench.replay.
     timeline: step k plays the motion at t_start + (k - n_settle) dt; before and after, the plan
-    rests with the pelvis at standing, as its spline does), else None (an upper-body plan)."""
+    rests where its spline starts and ends), else None (an upper-body plan). A plan whose pelvis
+    starts away from standing (a rest posture balanced by the hips) gets there from standing
+    during the timeline's blend to the start posture, by the same quintic as the upper body."""
     pelvis = pelvis_spline(motion)
     if pelvis is None:
         return None
     times = motion.t_start + (np.arange(tl.steps) - tl.n_settle) * tl.dt
-    return planned_legs(robot, pelvis, times)
+    pel = [np.array(a) for a in sample_pelvis(pelvis, times)]
+    start = pel[0][0].copy()
+    nb = int(getattr(tl, "n_blend", 0))
+    if nb > 0 and np.abs(start).max() > 1e-12:
+        s = np.arange(nb + 1) / nb
+        shape = (
+            10 * s**3 - 15 * s**4 + 6 * s**5,
+            (30 * s**2 - 60 * s**3 + 30 * s**4) / (nb * tl.dt),
+            (60 * s - 180 * s**2 + 120 * s**3) / (nb * tl.dt) ** 2,
+        )
+        for a, f in zip(pel, shape, strict=True):
+            a[: nb + 1] = f[:, None] * start[None, :]
+    return _legs_for(robot, tuple(pel))
 
 
 def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion, rows: np.ndarray):

@@ -52,7 +52,7 @@ from bench.motion import Motion
 from bench.problem import Problem
 from bench.retime import retime
 from bench.robots import load_robot
-from bench.wholebody import StandingBody, ZmpRows, sample_pelvis, shrunk_edges
+from bench.wholebody import StandingBody, ZmpRows, balanced_rest, sample_pelvis, shrunk_edges
 from bench.wholebodycheck import check_whole_body
 from methods import MethodResult, alm
 
@@ -73,6 +73,11 @@ class Config(alm.Config):
     pelvis_accel_weight: float = 1e-4  # per (m/s^2)^2: mean |p''|^2
     pelvis_box_m: float = 0.15  # |p_x|, |p_y| and the drop -p_z: bound on the pelvis coefficients
     pelvis_rise_m: float = 0.02  # p_z bound upwards (the knees straighten: a singular leg)
+    # a rest posture (start, end) whose ZMP is less than this (at least zmp_margin_m) inside the
+    # soles with the pelvis at standing gets a horizontal pelvis offset that puts it this far
+    # inside (bench.wholebody.balanced_rest): the plan starts and ends there, the replay blends to
+    # it from standing
+    rest_margin_m: float = 0.02
     max_refinements: int = 6
 
 
@@ -136,7 +141,7 @@ class _Solver:
     """The whole-body problem on one spline basis (the interface alm._inner / alm._alm use:
     evaluate, band, ab_const, ab_metric, lo_x, hi_x)."""
 
-    def __init__(self, problem: Problem, robot, cfg: Config, knots, frame_times, cons_times, lo, hi):
+    def __init__(self, problem: Problem, robot, cfg: Config, knots, frame_times, cons_times, lo, hi, rest=None):
         self.p, self.cfg, self.robot = problem, cfg, robot
         self.model, self.data = problem.model, problem.model.createData()
         self.J = J = problem.n_joints
@@ -168,7 +173,8 @@ class _Solver:
         lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, cfg.pelvis_rise_m]
         nfree = self.nc - 2 * bspline.N_FIXED
         self.lo_x, self.hi_x = np.tile(lo_c, nfree), np.tile(hi_c, nfree)
-        self.start, self.end = np.r_[problem.q_start, 0, 0, 0], np.r_[problem.q_end, 0, 0, 0]
+        p_start, p_end = rest if rest is not None else (np.zeros(3), np.zeros(3))
+        self.start, self.end = np.r_[problem.q_start, p_start], np.r_[problem.q_end, p_end]
         self.set_constraint_times(cons_times)
         self.stats = {"rnea": 0, "rnea_derivatives": 0, "leg_ik": 0, "fd_rows": 0}
 
@@ -221,8 +227,11 @@ class _Solver:
     def _full(self, up, pel, legs):
         return self.body.states(up, pel, legs)
 
-    def h_derivatives(self, rows, Q, V, A, tau, legs, zs):
-        """dh / d(z, z', z'') at the samples `rows`: three [n, nh, nJ] arrays."""
+    def h_derivatives(self, rows, Q, V, A, tau, legs, zs, split=None):
+        """dh / d(z, z', z'') at the samples `rows`: three [n, nh, nJ] arrays. `split` [n] bool: the
+        samples whose leg torque rows are wanted (None: all); elsewhere those rows are left without
+        the floor's split (its sensitivities cost most of a gradient, and a leg torque row that is
+        neither active nor near enters neither the gradient nor the Gauss-Newton model)."""
         if self.cfg.gradient == "fd":
             return self._h_derivatives_fd(rows, zs)
         b, wb, J, L = self.body, self.body.wb, self.J, self.rows.L
@@ -231,7 +240,8 @@ class _Solver:
         out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
         Xf = np.zeros((6, 6))
         Xf[:3, :3] = Xf[3:, 3:] = b.R
-        dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau)
+        split = np.ones(len(rows), bool) if split is None else np.asarray(split, bool)
+        dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau, split)
         lv, lt = wb.legs_v, slice(J + 6 + 2 * L, J + 6 + 3 * L)
         for i, k in enumerate(rows):
             dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
@@ -250,7 +260,7 @@ class _Solver:
                 out[nu][i, :J] = DP[self.up_v]
                 out[nu][i, J : J + 6] = Xf @ DP[:6]
                 out[nu][i, lt] = DP[lv] - G[i] @ DP[:6]  # the split at fixed corners ...
-            out[0][i, lt, J:] -= dGb[i]  # ... and the corners' Jacobians moving with the legs
+            out[0][i, lt, J:] -= dGb[i]  # ... and the corners' Jacobians moving with the legs (0 off `split`)
             out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
             out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
             out[0][i, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p[i]
@@ -258,13 +268,13 @@ class _Solver:
         self.stats["rnea_derivatives"] += n
         return out
 
-    def _leg_sensitivities(self, rows, Q, V, A, legs, tau):
+    def _leg_sensitivities(self, rows, Q, V, A, legs, tau, split):
         """d qd_legs / dp, d qdd_legs / dp, d qdd_legs / dp' [n, L, 3] at the samples `rows` (d q_legs
         / dp = K and d qd_legs / dp' = K are exact already), the leg torques' split G [n, L, 6] of
         the base rows and its change with p applied to them, dG/dp base [n, L, 3]. The p-columns:
         forward differences of the legs' inverse kinematics along the three axes (second-order
         kinematics, the corners' Jacobians); the p'-columns: central differences, exact (qdd_legs
-        is quadratic in p')."""
+        is quadratic in p'). G and dG/dp base only at the samples `split` (zero elsewhere)."""
         b = self.body
         p = Q[rows, :3] - b.wb.q0[:3]
         pd, pdd = V[rows, :3] @ b.R.T, A[rows, :3] @ b.R.T
@@ -272,9 +282,14 @@ class _Solver:
         base = b.legs(p, pd, pdd, q_init=q0, tol=1e-13)
         eps, h, eps_g = 1e-6, 0.1, 1e-5
         n, L = len(rows), base.q.shape[1]
-        out = [np.empty((n, L, 3)) for _ in range(4)]
-        base_rows = tau[rows, :6]
-        split = b.leg_split(base, base_rows)
+        out = [np.empty((n, L, 3)) for _ in range(3)] + [np.zeros((n, L, 3))]
+        S = np.flatnonzero(split)
+        base_rows = tau[rows[S], :6]
+        base_s = _subset(base, S)
+        G = np.zeros((n, L, 6))
+        ls = b.leg_split(base_s, base_rows) if len(S) else None
+        if ls is not None:
+            G[S] = ls.G
         for c in range(3):
             e = np.zeros(3)
             e[c] = 1.0
@@ -283,18 +298,18 @@ class _Solver:
             out[1][:, :, c] = (lp.qdd - base.qdd) / eps
             # the split's change: central, a wider step (the split is ill-conditioned where its free
             # columns lose rank: its values carry ~1e-9 N m of rounding)
-            gp, gm = (
-                b.leg_split(
-                    b.legs(p + s * e, pd, pdd, q_init=base.q + s * base.K[:, :, c], tol=1e-13), base_rows, split.free
-                ).G
-                for s in (eps_g, -eps_g)
-            )
-            out[3][:, :, c] = np.einsum("tlc,tc->tl", gp - gm, base_rows) / (2 * eps_g)
+            if ls is not None:
+                ps, qs, Ks = p[S], base_s.q, base_s.K[:, :, c]
+                gp, gm = (
+                    b.leg_split(b.legs(ps + s * e, pd[S], pdd[S], q_init=qs + s * Ks, tol=1e-13), base_rows, ls.free).G
+                    for s in (eps_g, -eps_g)
+                )
+                out[3][S, :, c] = np.einsum("tlc,tc->tl", gp - gm, base_rows) / (2 * eps_g)
             dv = h * base.K[:, :, c]  # the same positions: only the speeds (and Jdot v) change
             up, dn = b.qdd_from_drift(base, base.qd + dv, pdd), b.qdd_from_drift(base, base.qd - dv, pdd)
             out[2][:, :, c] = (up - dn) / (2 * h)
-        self.stats["leg_ik"] += 10 * n
-        return out[0], out[1], out[2], split.G, out[3]
+        self.stats["leg_ik"] += 4 * n + 6 * len(S)
+        return out[0], out[1], out[2], G, out[3]
 
     def h_at(self, z0, z1, z2, q_init=None):
         """h of single samples from the splines' values z0, z1, z2 [n, nJ] (the finite-difference
@@ -393,7 +408,8 @@ class _Solver:
         near = self.rows.near(g[:ns], lam[:ns], rho, self.cfg.near_active)  # [n, n_rows]
         samples = np.flatnonzero(near.any(axis=1))
         if len(samples):
-            D = self.h_derivatives(samples, Q, V, A, tau, legs, zs)
+            L = self.rows.L
+            D = self.h_derivatives(samples, Q, V, A, tau, legs, zs, split=near[samples][:, -L:].any(axis=1))
             wh = self.rows.h_gradient([p[:, samples] for p in phi[:ns]], rho)  # [n, nh]
             sub = [mat[samples] for mat in c.matrices]
             for nu in range(3):
@@ -421,6 +437,20 @@ class _Solver:
         ab[0, nJ:] += hv.reshape(-1)
         ab[0, :-nJ] += hv.reshape(-1)
         ab[nJ, :-nJ] -= hv.reshape(-1)
+
+
+def _subset(legs, S: np.ndarray):
+    """The LegState of the samples S (the fields the split and the drift use)."""
+    Jb, Jl = legs.foot_jacobians
+    return legs._replace(
+        q=legs.q[S],
+        qd=legs.qd[S],
+        qdd=legs.qdd[S],
+        K=legs.K[S],
+        foot_error=legs.foot_error[S],
+        foot_jacobians=(Jb[:, S], Jl[:, S]),
+        feet=tuple(fk._replace(**{k: getattr(fk, k)[S] for k in fk._fields}) for fk in legs.feet),
+    )
 
 
 def _certify(robot, motion: Motion, pelvis: BSpline, cfg: Config) -> tuple[dict, Any]:
@@ -458,7 +488,10 @@ def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
 def _setup(problem: Problem, robot, cfg: Config, q_clip, frame_times, lead_out):
     t_end = float(frame_times[-1] + lead_out)
     knots, cons_times, lo, hi = alm.grids_and_bounds(problem, cfg, frame_times, lead_out)
-    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi)
+    body = StandingBody(robot)
+    need = max(cfg.rest_margin_m, cfg.zmp_margin_m)
+    rest = tuple(balanced_rest(body, q, need, cfg.pelvis_box_m).offset for q in (problem.q_start, problem.q_end))
+    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi, rest)
     # initial guess: the quadratic part of the objective's minimum (q_c clipped, the pelvis at the
     # human's height), with alm's ridge; the ALM then moves the pelvis where balance needs it
     J, nfix = problem.n_joints, bspline.N_FIXED * solver.nJ
@@ -499,7 +532,9 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
     _check_config(cfg)
     q_clip, rt, frame_times, lead_in, lead_out = _time_axis(problem, cfg)
     solver, x, knots, t_end = _setup(problem, robot, cfg, q_clip, frame_times, lead_out)
-    why = _rest_infeasible(problem, robot, cfg)
+    J = problem.n_joints
+    why = _rest_infeasible(problem, robot, cfg, (solver.start[J:], solver.end[J:]))
+    log["rest_pelvis_offsets_m"] = {"start": solver.start[J:].tolist(), "end": solver.end[J:].tolist()}
     if why:  # the motion returned: the initial guess, unoptimised
         return MethodResult(
             "infeasible", _plan(problem, solver, x, knots, frame_times)[0], 0, time.perf_counter() - t0, why, log
@@ -588,14 +623,15 @@ def _check_config(cfg: Config) -> None:
             raise BadInput(f"alm_zmp: {msg}")
 
 
-def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
+def _rest_infeasible(problem: Problem, robot, cfg: Config, offsets) -> str:
     """Why no plan can start or end at rest, or "": a rest posture outside the bounds, one that
-    needs more static torque than a joint has, or whose ZMP (the pelvis at standing, as every plan
-    starts and ends) is not `zmp_margin_m` inside the soles."""
+    needs more static torque than a joint has, or whose ZMP (the pelvis at its rest offset,
+    `offsets` (start, end) [3], bench.wholebody.balanced_rest) is not `zmp_margin_m` inside the
+    soles."""
     lim, names = problem.limits, problem.joint_names
     body = StandingBody(robot)
     edges = shrunk_edges(body.hull, cfg.zmp_margin_m)
-    for label, q in (("start", problem.q_start), ("end", problem.q_end)):
+    for label, q, off in (("start", problem.q_start, offsets[0]), ("end", problem.q_end, offsets[1])):
         out = np.flatnonzero((q < lim.q_min - CERTIFY_Q_TOL) | (q > lim.q_max + CERTIFY_Q_TOL))
         if len(out):
             return f"the {label} rest posture is outside the bounds of {names[out[0]]}"
@@ -603,14 +639,17 @@ def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
         if static.max() > 1.0:
             j = int(np.argmax(static))
             return f"holding the {label} rest posture needs {static[j]:.2f} x the torque limit of {names[j]}"
-        zero = np.zeros((1, 3))
-        legs = body.legs(zero, zero, zero)
-        Q, V, A = body.states((q[None], 0 * q[None], 0 * q[None]), (zero, zero, zero), legs)
+        zero, p = np.zeros((1, 3)), np.asarray(off, float)[None]
+        legs = body.legs(p, zero, zero)
+        Q, V, A = body.states((q[None], 0 * q[None], 0 * q[None]), (p, zero, zero), legs)
         _, wrench = body.inverse_dynamics(Q, V, A)
         inside = -float(edges.values(wrench).max() / wrench[0, 2])
         if inside < 0:
             need = cfg.zmp_margin_m * 1000
-            return f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles"
+            return (
+                f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles "
+                f"with the pelvis moved by ({off[0] * 1000:+.0f}, {off[1] * 1000:+.0f}) mm (pelvis_box_m)"
+            )
     return ""
 
 

@@ -211,8 +211,51 @@ def test_bad_settings_and_an_unbalanced_rest_posture(g1):
     with pytest.raises(BadInput):
         alm_zmp._check_config(alm_zmp.Config(zmp_margin_m=0.005))  # under the certified 10 mm
     problem = leaning_problem(g1, lean=0.5, arms=-1.4)  # ends 12 mm from the soles' edge, pelvis at standing
-    r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1))
+    r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1, pelvis_box_m=0.002))
     assert r.status == "infeasible" and "end rest posture's ZMP" in r.message and r.motion is not None
+
+
+def test_a_rest_posture_past_the_margin_is_balanced_by_the_pelvis(g1, solved):
+    """bench.wholebody.balanced_rest: the lean that ends 12 mm from the soles' edge gets a pelvis
+    offset that puts its centre of mass (pinocchio, full model, the legs' IK checked) 20 mm inside;
+    a posture already inside keeps the pelvis home. The replay's timeline blends the pelvis from
+    standing to that offset (rest to rest) while the upper body moves to its start posture."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from bench.planzmp import hull_margin
+    from bench.replay import replay_model, timeline
+    from bench.wholebody import StandingBody, balanced_rest, timeline_legs
+
+    body = StandingBody(g1)
+    problem = leaning_problem(g1, lean=0.5, arms=-1.4)
+    rb = balanced_rest(body, problem.q_end, 0.02, 0.15)
+    assert rb.offset[0] < -0.005 and rb.offset[2] == 0.0  # the hips go back
+    zero = np.zeros((1, 3))
+    legs = body.legs(rb.offset[None], zero, zero)
+    assert legs.foot_error.max() < 1e-9
+    still = np.zeros((1, len(problem.q_end)))
+    Q, _, _ = body.states((problem.q_end[None], still, still), (rb.offset[None], zero, zero), legs)
+    com = pin.centerOfMass(body.model, body.model.createData(), Q[0])
+    assert hull_margin(com[None, :2], body.hull)[0] == pytest.approx(0.02, abs=1e-5) == pytest.approx(rb.margin_m)
+    home = balanced_rest(body, np.asarray(g1.upper_rest_q, float), 0.02, 0.15)
+    assert not home.offset.any() and home.margin_m > 0.02
+    # a plan starting at that offset: the replay's legs start at standing and reach it, smoothly
+    spline = BSpline(np.r_[np.zeros(5), np.ones(5)], np.tile(rb.offset, (5, 1)), 4)
+    motion = dataclasses.replace(
+        solved[1]["alm"].motion, extras={"pelvis_spline_knots": spline.t, "pelvis_spline_coefs": spline.c}
+    )
+    rm = replay_model(g1)
+    tl = timeline(g1, rm.layout.tracked_joints, motion, rm.dt, 1.0, 1.0, 0.6, 0.5, 0.3)
+    lm = timeline_legs(g1, motion, tl)
+    assert tl.n_blend > 10 and not lm.offset[0].any()
+    np.testing.assert_allclose(lm.offset[tl.n_blend :], np.tile(rb.offset, (tl.steps - tl.n_blend, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        np.diff(lm.offset[: tl.n_blend + 1], axis=0) / tl.dt,
+        lm.offset_d[1 : tl.n_blend + 1],
+        atol=0.02 * np.abs(lm.offset_d).max(),
+    )
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
