@@ -216,12 +216,18 @@ class StandingBody:
         (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
         where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
         `legs` kept (the feet fixed: their rotations are the standing ones)."""
+        return self.leg_torques_warm(tau, legs)[0]
+
+    def leg_torques_warm(self, tau: np.ndarray, legs: LegState, free: np.ndarray | None = None):
+        """`leg_torques` and the split's positive edge weights [T, K E], its NNLS started from the
+        set `free` (a previous solve's at nearby states: the same answer, the problem is strictly
+        convex, in one or two active-set rounds instead of up to a dozen)."""
         gen, leg_rows = self._corner_jacobians(legs)
-        fk = self._corner_forces(gen, tau[:, :6])
+        fk, weights = self._corner_forces(gen, tau[:, :6], free)
         out = tau[:, self.wb.legs_v].copy()
         for k, (i, Jk) in enumerate(leg_rows):
             out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
-        return out
+        return out, weights > 0.0
 
     def leg_split(self, legs: LegState, base: np.ndarray, free: np.ndarray | None = None) -> LegSplit:
         """The linear map G [T, L, 6] with leg_torques = tau_legs - G base for the base rows `base`
@@ -264,21 +270,25 @@ class StandingBody:
         A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
         return A, scale, reg, E
 
-    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray | None = None) -> np.ndarray:
         """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched): the
         least squares where every weight comes out positive; elsewhere the regularised NNLS,
-        found by a batched active set (`_active_set`), NNLS itself where that does not settle."""
+        found by a batched active set (`_active_set`, from `free` when given), NNLS itself where
+        that does not settle."""
+        if free is not None and free.shape == A.shape[::2]:
+            return _active_set(A, b, reg, free.copy())
         x = _free_set_solution(A, b, reg, np.ones(A.shape[::2], bool))
         neg = np.flatnonzero(x.min(axis=1) < 0.0)
         if len(neg):
             x[neg] = _active_set(A[neg], b[neg], reg, x[neg] > 0.0)
         return x
 
-    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray, free=None) -> tuple[np.ndarray, np.ndarray]:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]: the corner
+        forces [T, K, 3] and the edge weights [T, K E]."""
         A, scale, reg, E = self._split_matrix(gen)
-        x = self._corner_weights(A, wrench * scale, reg)
-        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E)
+        x = self._corner_weights(A, wrench * scale, reg, free)
+        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E), x
 
     def zmp(self, wrench: np.ndarray) -> np.ndarray:
         """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""
@@ -295,6 +305,23 @@ def rest_zmp(body: StandingBody, q_upper: np.ndarray, offsets: np.ndarray) -> np
     up = (np.tile(q_upper, (n, 1)), np.zeros((n, len(q_upper))), np.zeros((n, len(q_upper))))
     Q, V, A = body.states(up, (offsets, zero, zero), body.legs(offsets, zero, zero))
     return body.zmp(body.inverse_dynamics(Q, V, A)[1])
+
+
+def reachable_box(body: StandingBody, box_m: float, rise_m: float, tol: float = 1e-8) -> float:
+    """The largest half-width <= box_m (in steps of 10 %) of the pelvis box |p_x|, |p_y| <= b,
+    -b <= p_z <= rise_m whose every corner the legs reach with both feet in place. The reachable
+    offsets are the intersection of the two hips' reach (balls about the ankles): convex, so
+    the corners' reach holds for the whole box, where a solve's spline stays (its coefficients'
+    bounds). A box too wide for a small robot (G1: 0.15 m) let a solve walk the pelvis out of
+    the legs' reach, where its torques and ZMP describe no standing robot."""
+    b = float(box_m)
+    for _ in range(40):
+        pts = np.array([(sx * b, sy * b, z) for sx in (-1, 1) for sy in (-1, 1) for z in (-b, rise_m)])
+        zero = np.zeros_like(pts)
+        if body.legs(pts, zero, zero).foot_error.max() <= tol:
+            return b
+        b *= 0.9
+    return b
 
 
 class RestBalance(NamedTuple):

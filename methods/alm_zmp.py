@@ -52,7 +52,7 @@ from bench.motion import Motion
 from bench.problem import Problem
 from bench.retime import retime
 from bench.robots import load_robot
-from bench.wholebody import StandingBody, ZmpRows, balanced_rest, sample_pelvis, shrunk_edges
+from bench.wholebody import StandingBody, ZmpRows, balanced_rest, reachable_box, sample_pelvis, shrunk_edges
 from bench.wholebodycheck import check_whole_body
 from methods import MethodResult, alm
 
@@ -141,7 +141,7 @@ class _Solver:
     """The whole-body problem on one spline basis (the interface alm._inner / alm._alm use:
     evaluate, band, ab_const, ab_metric, lo_x, hi_x)."""
 
-    def __init__(self, problem: Problem, robot, cfg: Config, knots, frame_times, cons_times, lo, hi, rest=None):
+    def __init__(self, problem: Problem, robot, cfg: Config, knots, frame_times, cons_times, lo, hi):
         self.p, self.cfg, self.robot = problem, cfg, robot
         self.model, self.data = problem.model, problem.model.createData()
         self.J = J = problem.n_joints
@@ -169,12 +169,12 @@ class _Solver:
         nr = len(cons_times)
         self.w_acc, self.w_p, self.w_pacc = cfg.accel_weight / nr, cfg.pelvis_weight / nr, cfg.pelvis_accel_weight / nr
         self._hessians(problem, nr)
-        pb = cfg.pelvis_box_m
+        self.pelvis_box = pb = reachable_box(body, cfg.pelvis_box_m, cfg.pelvis_rise_m)
+        self.z_ref = np.clip(self.z_ref, -pb, cfg.pelvis_rise_m)
         lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, cfg.pelvis_rise_m]
         nfree = self.nc - 2 * bspline.N_FIXED
         self.lo_x, self.hi_x = np.tile(lo_c, nfree), np.tile(hi_c, nfree)
-        p_start, p_end = rest if rest is not None else (np.zeros(3), np.zeros(3))
-        self.start, self.end = np.r_[problem.q_start, p_start], np.r_[problem.q_end, p_end]
+        self.set_rest(np.zeros(3), np.zeros(3))
         self.set_constraint_times(cons_times)
         self.stats = {"rnea": 0, "rnea_derivatives": 0, "leg_ik": 0, "fd_rows": 0}
 
@@ -197,9 +197,13 @@ class _Solver:
         self.band.add_kron_diag(ab_t, r.span, r.bdd, np.tile(wt, (len(r.times), 1)))
         self.ab_metric = self.band.free(ab_t)
 
+    def set_rest(self, p_start: np.ndarray, p_end: np.ndarray) -> None:
+        """The pelvis offsets [3] the plan starts and ends at rest with (the spline's fixed ends)."""
+        self.start, self.end = np.r_[self.p.q_start, p_start], np.r_[self.p.q_end, p_end]
+
     def set_constraint_times(self, times):
         self.cons = bspline.basis(self.knots, np.sort(times))
-        self.legs_cache = None
+        self.legs_cache = self.free_cache = None
 
     def coefs(self, x):
         return bspline.rest_coefficients(x, self.start, self.end)
@@ -221,7 +225,8 @@ class _Solver:
         tau, wrench = b.inverse_dynamics(Q, V, A)
         self.stats["rnea"] += len(Q)
         self.stats["leg_ik"] += len(Q)
-        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, b.leg_torques(tau, legs)], axis=1)
+        leg_tau, self.free_cache = b.leg_torques_warm(tau, legs, self.free_cache)
+        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, leg_tau], axis=1)
         return zs, legs, Q, V, A, tau, h
 
     def _full(self, up, pel, legs):
@@ -367,6 +372,11 @@ class _Solver:
         zr = [bspline.evaluate(self.reg, C, nu) for nu in (0, 2)]
         zs, legs, Q, V, A, tau, h = self.state(C)
         g = self.constraints(x, C, h)
+        if not need_grad and legs.foot_error.max() > MAX_FOOT_ERROR:
+            # a trial step that takes the pelvis where the legs cannot keep the feet in place: its
+            # torques and ZMP describe no standing robot; reject it (LM damps and tries shorter)
+            self.stats["unreachable_trials"] = self.stats.get("unreachable_trials", 0) + 1
+            return np.inf, np.inf, g
         phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
         L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2) + self.w_z * np.sum(rz**2)
         reg = self.w_acc * np.sum(zr[1][:, :J] ** 2) + self.w_pacc * np.sum(zr[1][:, J:] ** 2)
@@ -488,10 +498,11 @@ def _violating_times(samples, robot, cfg: Config) -> np.ndarray:
 def _setup(problem: Problem, robot, cfg: Config, q_clip, frame_times, lead_out):
     t_end = float(frame_times[-1] + lead_out)
     knots, cons_times, lo, hi = alm.grids_and_bounds(problem, cfg, frame_times, lead_out)
-    body = StandingBody(robot)
+    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi)
     need = max(cfg.rest_margin_m, cfg.zmp_margin_m)
-    rest = tuple(balanced_rest(body, q, need, cfg.pelvis_box_m).offset for q in (problem.q_start, problem.q_end))
-    solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi, rest)
+    solver.set_rest(
+        *(balanced_rest(solver.body, q, need, solver.pelvis_box).offset for q in (problem.q_start, problem.q_end))
+    )
     # initial guess: the quadratic part of the objective's minimum (q_c clipped, the pelvis at the
     # human's height), with alm's ridge; the ALM then moves the pelvis where balance needs it
     J, nfix = problem.n_joints, bspline.N_FIXED * solver.nJ

@@ -205,6 +205,11 @@ def test_leg_torques_equal_the_replays_feed_forward(name):
     tau, _ = body.inverse_dynamics(*body.states(up, pel, legs))
     ref = replay.leg_feed_forward(robot, *up, every=1, legs=LegMotion(*pel, legs.q, legs.qd, legs.qdd))
     np.testing.assert_allclose(body.leg_torques(tau, legs), ref, atol=1e-6 * np.abs(ref).max())
+    # the NNLS warm-started from any edge set (all, none, a random one) ends at the same split
+    for free in (np.ones((T, 8 * len(body.edges)), bool), np.zeros((T, 8 * len(body.edges)), bool)):
+        for f in (free, rng.random(free.shape) < 0.5):
+            warm, _ = body.leg_torques_warm(tau, legs, f)
+            np.testing.assert_allclose(warm, ref, atol=1e-6 * np.abs(ref).max())
 
 
 def test_bad_settings_and_an_unbalanced_rest_posture(g1):
@@ -317,3 +322,17 @@ def test_the_replay_follows_a_whole_body_plan(g1, solved):
 
 def _pelvis_at(motion, k, tl):
     return pelvis_spline(motion)(motion.t_start + (k - tl.n_settle) * tl.dt)
+
+
+def test_the_pelvis_box_is_cut_to_the_legs_reach():
+    """bench.wholebody.reachable_box: Talos reaches every corner of the default 0.15 m box; G1's
+    legs do not (its corners (0.15, 0.15, 0) leave the feet), so its box shrinks until they do."""
+    from bench.wholebody import StandingBody, reachable_box
+
+    talos, g1 = (StandingBody(load_robot(n)) for n in ("talos", "g1"))
+    assert reachable_box(talos, 0.15, 0.02) == 0.15
+    b = reachable_box(g1, 0.15, 0.02)
+    assert 0.05 < b < 0.15
+    zero = np.zeros((2, 3))
+    assert g1.legs(np.array([[b, b, 0.02], [-b, -b, -b]]), zero, zero).foot_error.max() < 1e-8
+    assert g1.legs(np.array([[0.15, 0.15, 0.0], [0.15, 0.15, 0.0]]), zero, zero).foot_error.max() > 1e-3
