@@ -64,6 +64,10 @@ MAX_FOOT_ERROR = 1e-6  # m / rad the legs' inverse kinematics may leave at a che
 
 @dataclass(frozen=True)
 class Config(alm.Config):
+    # twice alm's constraint samples: the ZMP's and the leg torques' dips between 3 samples a knot
+    # (6 mm of margin on Talos cmu_02_05 [0:4 s]) cost three certification rounds of about 35
+    # inner iterations each; 6 a knot certified in the first round (28.3 -> 4.3 CPU-s there)
+    constraint_per_knot: int = 6
     zmp_margin_m: float = 0.015  # the solver keeps the ZMP this far inside the soles' hull
     zmp_check_margin_m: float = 0.010  # and certifies at least this margin at every 1 kHz sample
     min_normal_share: float = 0.2  # floor's vertical force >= this x the weight
