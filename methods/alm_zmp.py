@@ -3,8 +3,11 @@
 One problem for the whole standing robot, on the ALM machinery of methods/alm.py (Algorithm 1
 re-timing, quartic B-splines with rest ends, the augmented Lagrangian's outer and inner loops):
 - variables: the upper body's spline coefficients (as `alm`) and a spline of the pelvis
-  translation p(t) from its standing position (world x, y, z; orientation kept upright), zero at
-  both ends; the legs follow exactly, by inverse kinematics, so that both soles stay flat and
+  translation p(t) from its standing position (world x, y, z; orientation kept upright), at rest
+  at both ends: zero, or where a rest posture's ZMP is short of `rest_margin_m` inside the soles a
+  horizontal offset that balances it (bench.wholebody.balanced_rest; the replay blends the pelvis
+  there from standing), in a box the legs reach (bench.wholebody.reachable_box);
+  the legs follow exactly, by inverse kinematics, so that both soles stay flat and
   fixed (bench.wholebody: q_legs(p), qd_legs = K pd, qdd_legs from the feet's zero acceleration);
 - objective: `alm`'s (joint and keypoint tracking on the re-timed frames, acceleration
   regulariser) + `pelvis_z_weight` x mean (p_z(t_n) - z_c[n])^2, the human's scaled vertical
@@ -243,37 +246,41 @@ class _Solver:
         neither active nor near enters neither the gradient nor the Gauss-Newton model)."""
         if self.cfg.gradient == "fd":
             return self._h_derivatives_fd(rows, zs)
-        b, wb, J, L = self.body, self.body.wb, self.J, self.rows.L
+        b, wb, J, L, nJ = self.body, self.body.wb, self.J, self.rows.L, self.nJ
         m, d = b.model, b.model.createData()
-        n = len(rows)
-        out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
-        Xf = np.zeros((6, 6))
-        Xf[:3, :3] = Xf[3:, 3:] = b.R
+        n, nv = len(rows), b.model.nv
         split = np.ones(len(rows), bool) if split is None else np.asarray(split, bool)
         dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau, split)
         lv, lt = wb.legs_v, slice(J + 6 + 2 * L, J + 6 + 3 * L)
+        D = np.empty((3, n, nv, nv))
         for i, k in enumerate(rows):
-            dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
-            dq, dv, da = (np.array(x) for x in (dq, dv, da))
-            da = np.triu(da) + np.triu(da, 1).T  # pinocchio fills the upper triangle of M
-            P = np.zeros((m.nv, self.nJ))
-            P[self.up_v, np.arange(J)] = 1.0
-            P[:3, J:] = b.R.T
-            P[wb.legs_v, J:] = legs.K[k]
-            Xf[3:, :3] = pin.skew(Q[k, :3]) @ b.R
-            f_world = b.R @ tau[k, :3]
-            DPs = [dq @ P, dv @ P, da @ P]
-            DPs[0][:, J:] += dv[:, lv] @ dqd_p[i] + da[:, lv] @ dqdd_p[i]  # the legs' rates move with p
-            DPs[1][:, J:] += da[:, lv] @ dqdd_pd[i]
-            for nu, DP in enumerate(DPs):
-                out[nu][i, :J] = DP[self.up_v]
-                out[nu][i, J : J + 6] = Xf @ DP[:6]
-                out[nu][i, lt] = DP[lv] - G[i] @ DP[:6]  # the split at fixed corners ...
-            out[0][i, lt, J:] -= dGb[i]  # ... and the corners' Jacobians moving with the legs (0 off `split`)
-            out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
-            out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
-            out[0][i, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p[i]
-            out[1][i, J + 6 + L : J + 6 + 2 * L, J:] = legs.K[k]
+            D[0, i], D[1, i], D[2, i] = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
+        iu, ju = np.triu_indices(nv, 1)
+        D[2][:, ju, iu] = D[2][:, iu, ju]  # pinocchio fills the upper triangle of M
+        K = legs.K[rows]
+
+        def chain(Dx):  # Dx P: the full model's columns to the spline's (upper body, pelvis)
+            out = np.empty((n, nv, nJ))
+            out[:, :, :J] = Dx[:, :, self.up_v]
+            out[:, :, J:] = Dx[:, :, :3] @ b.R.T + Dx[:, :, lv] @ K
+            return out
+
+        DPs = [chain(D[0]), chain(D[1]), chain(D[2])]
+        DPs[0][:, :, J:] += D[1][:, :, lv] @ dqd_p + D[2][:, :, lv] @ dqdd_p  # the legs' rates move with p
+        DPs[1][:, :, J:] += D[2][:, :, lv] @ dqdd_pd
+        Sq = _skew(Q[rows, :3])
+        out = [np.zeros((n, self.rows.nh, nJ)) for _ in range(3)]
+        for nu, DP in enumerate(DPs):
+            top = b.R @ DP[:, :3]
+            out[nu][:, :J] = DP[:, self.up_v]
+            out[nu][:, J : J + 3] = top
+            out[nu][:, J + 3 : J + 6] = Sq @ top + b.R @ DP[:, 3:6]  # the base wrench in world, about the origin
+            out[nu][:, lt] = DP[:, lv] - G @ DP[:, :6]  # the split at fixed corners ...
+        out[0][:, lt, J:] -= dGb  # ... and the corners' Jacobians moving with the legs (0 off `split`)
+        out[0][:, J + 3 : J + 6, J:] -= _skew(tau[rows, :3] @ b.R.T)  # the moment of f about the origin moves with p
+        out[0][:, J + 6 : J + 6 + L, J:] = K
+        out[0][:, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p
+        out[1][:, J + 6 + L : J + 6 + 2 * L, J:] = K
         self.stats["rnea_derivatives"] += n
         return out
 
@@ -451,6 +458,14 @@ class _Solver:
         ab[0, nJ:] += hv.reshape(-1)
         ab[0, :-nJ] += hv.reshape(-1)
         ab[nJ, :-nJ] -= hv.reshape(-1)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[n, 3, 3] cross-product matrices of v [n, 3]."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
 
 
 def _subset(legs, S: np.ndarray):

@@ -120,6 +120,17 @@ def test_zmp_rows_derivatives_equal_finite_differences(g1):
         assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
         assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
+    # the floor's split left out at a sample (`split`): every other row there, and every row of the
+    # other samples, unchanged
+    body = solver.body
+    legs = body.legs(z0[:, J:], z1[:, J:], z2[:, J:])
+    st = body.states((z0[:, :J], z1[:, :J], z2[:, :J]), (z0[:, J:], z1[:, J:], z2[:, J:]), legs)
+    tau, _ = body.inverse_dynamics(*st)
+    full = solver.h_derivatives(np.arange(n), *st, tau, legs, None)
+    part = solver.h_derivatives(np.arange(n), *st, tau, legs, None, split=np.array([True, False, True]))
+    for f, q in zip(full, part, strict=True):
+        np.testing.assert_allclose(q[[0, 2]], f[[0, 2]], rtol=0, atol=1e-9 * np.abs(f).max())
+        np.testing.assert_allclose(q[1, : J + 6 + 2 * L], f[1, : J + 6 + 2 * L], rtol=0, atol=1e-9 * np.abs(f).max())
 
 
 def test_merit_gradient_equals_finite_differences(g1):
