@@ -77,7 +77,10 @@ class Config(alm.Config):
     zmp_scale_m: float = 0.05  # normalisation of the ZMP rows (a row of 1 is this far outside)
     pelvis_z_weight: float = 10.0  # per m^2 (as sigma): tracking of the human's vertical pelvis motion
     pelvis_weight: float = 1.0  # per m^2: mean |p|^2, keeps the pelvis home where balance allows
-    pelvis_accel_weight: float = 1e-4  # per (m/s^2)^2: mean |p''|^2
+    # per (m/s^2)^2: mean |p''|^2. 1e-2 rather than 1e-4: the human's vertical pelvis motion
+    # tracked with its jitter tipped the legs-follow-the-plan replay (held) of G1 cmu_02_07 [0:4 s]
+    # at 3.29 s (pelvis z range 1.92 cm); smoothed (1.78 cm) it stands
+    pelvis_accel_weight: float = 1e-2
     pelvis_box_m: float = 0.15  # |p_x|, |p_y| and the drop -p_z: bound on the pelvis coefficients
     pelvis_rise_m: float = 0.02  # p_z bound upwards (the knees straighten: a singular leg)
     # a rest posture (start, end) whose ZMP is less than this (at least zmp_margin_m) inside the
