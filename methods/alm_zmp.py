@@ -71,6 +71,9 @@ class Config(alm.Config):
     # (6 mm of margin on Talos cmu_02_05 [0:4 s]) cost three certification rounds of about 35
     # inner iterations each; 6 a knot certified in the first round (28.3 -> 4.3 CPU-s there)
     constraint_per_knot: int = 6
+    # one slower try more than alm: G1 cmu_05_06 [0:4 s] was not certified after x1.3 and x1.69
+    # (left shoulder roll torque x1.017) and is at x2.2 (ok, 203.9 CPU-s for the four tries)
+    slowdown_retries: int = 3
     zmp_margin_m: float = 0.015  # the solver keeps the ZMP this far inside the soles' hull
     zmp_check_margin_m: float = 0.010  # and certifies at least this margin at every 1 kHz sample
     min_normal_share: float = 0.2  # floor's vertical force >= this x the weight
