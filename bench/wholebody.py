@@ -216,12 +216,18 @@ class StandingBody:
         (bench.footforce's split of the base rows: regularised least squares, batched, NNLS
         where a corner would pull). The corners' Jacobians come from the feet's LOCAL ones that
         `legs` kept (the feet fixed: their rotations are the standing ones)."""
+        return self.leg_torques_warm(tau, legs)[0]
+
+    def leg_torques_warm(self, tau: np.ndarray, legs: LegState, free: np.ndarray | None = None):
+        """`leg_torques` and the split's positive edge weights [T, K E], its NNLS started from the
+        set `free` (a previous solve's at nearby states: the same answer, the problem is strictly
+        convex, in one or two active-set rounds instead of up to a dozen)."""
         gen, leg_rows = self._corner_jacobians(legs)
-        fk = self._corner_forces(gen, tau[:, :6])
+        fk, weights = self._corner_forces(gen, tau[:, :6], free)
         out = tau[:, self.wb.legs_v].copy()
         for k, (i, Jk) in enumerate(leg_rows):
             out[:, self.foot_cols[i]] -= np.einsum("til,ti->tl", Jk, fk[:, k])
-        return out
+        return out, weights > 0.0
 
     def leg_split(self, legs: LegState, base: np.ndarray, free: np.ndarray | None = None) -> LegSplit:
         """The linear map G [T, L, 6] with leg_torques = tau_legs - G base for the base rows `base`
@@ -264,27 +270,95 @@ class StandingBody:
         A = np.einsum("tkid,ei->tdke", gen, E).reshape(T, 6, K * len(E)) * scale[None, :, None]
         return A, scale, reg, E
 
-    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float) -> np.ndarray:
+    def _corner_weights(self, A: np.ndarray, b: np.ndarray, reg: float, free: np.ndarray | None = None) -> np.ndarray:
         """The split's edge weights [T, K E] (bench.footforce.CornerForces.solve, batched): the
         least squares where every weight comes out positive; elsewhere the regularised NNLS,
-        found by a batched active set (`_active_set`), NNLS itself where that does not settle."""
+        found by a batched active set (`_active_set`, from `free` when given), NNLS itself where
+        that does not settle."""
+        if free is not None and free.shape == A.shape[::2]:
+            return _active_set(A, b, reg, free.copy())
         x = _free_set_solution(A, b, reg, np.ones(A.shape[::2], bool))
         neg = np.flatnonzero(x.min(axis=1) < 0.0)
         if len(neg):
             x[neg] = _active_set(A[neg], b[neg], reg, x[neg] > 0.0)
         return x
 
-    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]."""
+    def _corner_forces(self, gen: np.ndarray, wrench: np.ndarray, free=None) -> tuple[np.ndarray, np.ndarray]:
+        """bench.footforce.CornerForces.solve for one generator per sample [T, K, 3, 6]: the corner
+        forces [T, K, 3] and the edge weights [T, K E]."""
         A, scale, reg, E = self._split_matrix(gen)
-        x = self._corner_weights(A, wrench * scale, reg)
-        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E)
+        x = self._corner_weights(A, wrench * scale, reg, free)
+        return np.einsum("tke,ei->tki", x.reshape(len(gen), -1, len(E)), E), x
 
     def zmp(self, wrench: np.ndarray) -> np.ndarray:
         """[T, 2] ZMP of floor wrenches; NaN where the floor would not push."""
         z = mt.zmp_from_base_wrench(wrench[:, :3], wrench[:, 3:])
         z[wrench[:, 2] <= 0] = np.nan
         return z
+
+
+def rest_zmp(body: StandingBody, q_upper: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """ZMP [n, 2] of the robot at rest in the upper-body posture q_upper [J] with the pelvis at
+    `offsets` [n, 3] (the legs by inverse kinematics): at rest, the centre of mass's projection."""
+    n = len(offsets)
+    zero = np.zeros_like(offsets)
+    up = (np.tile(q_upper, (n, 1)), np.zeros((n, len(q_upper))), np.zeros((n, len(q_upper))))
+    Q, V, A = body.states(up, (offsets, zero, zero), body.legs(offsets, zero, zero))
+    return body.zmp(body.inverse_dynamics(Q, V, A)[1])
+
+
+def reachable_box(body: StandingBody, box_m: float, rise_m: float, tol: float = 1e-8) -> float:
+    """The largest half-width <= box_m (in steps of 10 %) of the pelvis box |p_x|, |p_y| <= b,
+    -b <= p_z <= rise_m whose every corner the legs reach with both feet in place. The reachable
+    offsets are the intersection of the two hips' reach (balls about the ankles): convex, so
+    the corners' reach holds for the whole box, where a solve's spline stays (its coefficients'
+    bounds). A box too wide for a small robot (G1: 0.15 m) let a solve walk the pelvis out of
+    the legs' reach, where its torques and ZMP describe no standing robot."""
+    b = float(box_m)
+    for _ in range(40):
+        pts = np.array([(sx * b, sy * b, z) for sx in (-1, 1) for sy in (-1, 1) for z in (-b, rise_m)])
+        zero = np.zeros_like(pts)
+        if body.legs(pts, zero, zero).foot_error.max() <= tol:
+            return b
+        b *= 0.9
+    return b
+
+
+class RestBalance(NamedTuple):
+    offset: np.ndarray  # [3] pelvis translation from standing (z = 0)
+    margin_m: float  # the rest ZMP's signed distance to the soles' hull there (+ inside)
+
+
+def balanced_rest(body: StandingBody, q_upper: np.ndarray, margin_m: float, box_m: float) -> RestBalance:
+    """A horizontal pelvis offset that puts the rest ZMP of posture q_upper `margin_m` inside the
+    soles' hull: none when it is already; else the ZMP moved straight toward the hull's centroid
+    until that far inside (the margin is concave along the segment: bisection), reached by Newton
+    steps on the offset (its 2 x 2 Jacobian by differences), |p_x|, |p_y| <= box_m. A rest posture
+    that leans past the soles (a lean held at a clip's end) is held by shifting the hips back, as a
+    person does, rather than refused."""
+    from bench.planzmp import hull_margin
+
+    p = np.zeros(3)
+    z = rest_zmp(body, q_upper, p[None])[0]
+    m0 = float(hull_margin(z[None], body.hull)[0])
+    if m0 >= margin_m:
+        return RestBalance(p, m0)
+    c = body.hull.mean(axis=0)
+    if float(hull_margin(c[None], body.hull)[0]) < margin_m:
+        return RestBalance(p, m0)  # soles too small for that margin anywhere
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if hull_margin((z + mid * (c - z))[None], body.hull)[0] >= margin_m else (mid, hi)
+    target, eps = z + hi * (c - z), 1e-4
+    for _ in range(6):
+        zs = rest_zmp(body, q_upper, p[None] + np.array([[0, 0, 0], [eps, 0, 0], [0, eps, 0]]))
+        err = target - zs[0]
+        if np.abs(err).max() < 1e-6:
+            break
+        p[:2] = np.clip(p[:2] + np.linalg.solve((zs[1:] - zs[0]).T / eps, err), -box_m, box_m)
+    z = rest_zmp(body, q_upper, p[None])[0]
+    return RestBalance(p, float(hull_margin(z[None], body.hull)[0]))
 
 
 def _put(full: np.ndarray, rows: np.ndarray, part: np.ndarray) -> np.ndarray:
@@ -363,9 +437,11 @@ def sample_pelvis(spline, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
 def planned_legs(robot: Any, pelvis: BSpline, times: np.ndarray) -> LegMotion:
     """The plan's pelvis translation and legs at `times` (bench.balance.LegMotion, the replay's
     input for moving legs): the pelvis spline sampled, the legs by inverse kinematics."""
-    body = StandingBody(robot)
-    pel = sample_pelvis(pelvis, times)
-    legs = body.legs(*pel)
+    return _legs_for(robot, sample_pelvis(pelvis, times))
+
+
+def _legs_for(robot: Any, pel: tuple) -> LegMotion:
+    legs = StandingBody(robot).legs(*pel)
     return LegMotion(*pel, legs.q, legs.qd, legs.qdd)
 
 
@@ -393,12 +469,26 @@ def pelvis_spline(motion: Any):
 def timeline_legs(robot: Any, motion: Any, tl: Any) -> LegMotion | None:
     """A whole-body motion's pelvis and legs at every step of a replay timeline (bench.replay.
     timeline: step k plays the motion at t_start + (k - n_settle) dt; before and after, the plan
-    rests with the pelvis at standing, as its spline does), else None (an upper-body plan)."""
+    rests where its spline starts and ends), else None (an upper-body plan). A plan whose pelvis
+    starts away from standing (a rest posture balanced by the hips) gets there from standing
+    during the timeline's blend to the start posture, by the same quintic as the upper body."""
     pelvis = pelvis_spline(motion)
     if pelvis is None:
         return None
     times = motion.t_start + (np.arange(tl.steps) - tl.n_settle) * tl.dt
-    return planned_legs(robot, pelvis, times)
+    pel = [np.array(a) for a in sample_pelvis(pelvis, times)]
+    start = pel[0][0].copy()
+    nb = int(getattr(tl, "n_blend", 0))
+    if nb > 0 and np.abs(start).max() > 1e-12:
+        s = np.arange(nb + 1) / nb
+        shape = (
+            10 * s**3 - 15 * s**4 + 6 * s**5,
+            (30 * s**2 - 60 * s**3 + 30 * s**4) / (nb * tl.dt),
+            (60 * s - 180 * s**2 + 120 * s**3) / (nb * tl.dt) ** 2,
+        )
+        for a, f in zip(pel, shape, strict=True):
+            a[: nb + 1] = f[:, None] * start[None, :]
+    return _legs_for(robot, tuple(pel))
 
 
 def whole_body_plan_zmp(robot: Any, times: np.ndarray, tl: Any, legs: LegMotion, rows: np.ndarray):

@@ -3,8 +3,11 @@
 One problem for the whole standing robot, on the ALM machinery of methods/alm.py (Algorithm 1
 re-timing, quartic B-splines with rest ends, the augmented Lagrangian's outer and inner loops):
 - variables: the upper body's spline coefficients (as `alm`) and a spline of the pelvis
-  translation p(t) from its standing position (world x, y, z; orientation kept upright), zero at
-  both ends; the legs follow exactly, by inverse kinematics, so that both soles stay flat and
+  translation p(t) from its standing position (world x, y, z; orientation kept upright), at rest
+  at both ends: zero, or where a rest posture's ZMP is short of `rest_margin_m` inside the soles a
+  horizontal offset that balances it (bench.wholebody.balanced_rest; the replay blends the pelvis
+  there from standing), in a box the legs reach (bench.wholebody.reachable_box);
+  the legs follow exactly, by inverse kinematics, so that both soles stay flat and
   fixed (bench.wholebody: q_legs(p), qd_legs = K pd, qdd_legs from the feet's zero acceleration);
 - objective: `alm`'s (joint and keypoint tracking on the re-timed frames, acceleration
   regulariser) + `pelvis_z_weight` x mean (p_z(t_n) - z_c[n])^2, the human's scaled vertical
@@ -52,7 +55,7 @@ from bench.motion import Motion
 from bench.problem import Problem
 from bench.retime import retime
 from bench.robots import load_robot
-from bench.wholebody import StandingBody, ZmpRows, sample_pelvis, shrunk_edges
+from bench.wholebody import StandingBody, ZmpRows, balanced_rest, reachable_box, sample_pelvis, shrunk_edges
 from bench.wholebodycheck import check_whole_body
 from methods import MethodResult, alm
 
@@ -64,15 +67,30 @@ MAX_FOOT_ERROR = 1e-6  # m / rad the legs' inverse kinematics may leave at a che
 
 @dataclass(frozen=True)
 class Config(alm.Config):
+    # twice alm's constraint samples: the ZMP's and the leg torques' dips between 3 samples a knot
+    # (6 mm of margin on Talos cmu_02_05 [0:4 s]) cost three certification rounds of about 35
+    # inner iterations each; 6 a knot certified in the first round (28.3 -> 4.3 CPU-s there)
+    constraint_per_knot: int = 6
+    # one slower try more than alm: G1 cmu_05_06 [0:4 s] was not certified after x1.3 and x1.69
+    # (left shoulder roll torque x1.017) and is at x2.2 (ok, 203.9 CPU-s for the four tries)
+    slowdown_retries: int = 3
     zmp_margin_m: float = 0.015  # the solver keeps the ZMP this far inside the soles' hull
     zmp_check_margin_m: float = 0.010  # and certifies at least this margin at every 1 kHz sample
     min_normal_share: float = 0.2  # floor's vertical force >= this x the weight
     zmp_scale_m: float = 0.05  # normalisation of the ZMP rows (a row of 1 is this far outside)
     pelvis_z_weight: float = 10.0  # per m^2 (as sigma): tracking of the human's vertical pelvis motion
     pelvis_weight: float = 1.0  # per m^2: mean |p|^2, keeps the pelvis home where balance allows
-    pelvis_accel_weight: float = 1e-4  # per (m/s^2)^2: mean |p''|^2
+    # per (m/s^2)^2: mean |p''|^2. 1e-2 rather than 1e-4: the human's vertical pelvis motion
+    # tracked with its jitter tipped the legs-follow-the-plan replay (held) of G1 cmu_02_07 [0:4 s]
+    # at 3.29 s (pelvis z range 1.92 cm); smoothed (1.78 cm) it stands
+    pelvis_accel_weight: float = 1e-2
     pelvis_box_m: float = 0.15  # |p_x|, |p_y| and the drop -p_z: bound on the pelvis coefficients
     pelvis_rise_m: float = 0.02  # p_z bound upwards (the knees straighten: a singular leg)
+    # a rest posture (start, end) whose ZMP is less than this (at least zmp_margin_m) inside the
+    # soles with the pelvis at standing gets a horizontal pelvis offset that puts it this far
+    # inside (bench.wholebody.balanced_rest): the plan starts and ends there, the replay blends to
+    # it from standing
+    rest_margin_m: float = 0.02
     max_refinements: int = 6
 
 
@@ -164,11 +182,12 @@ class _Solver:
         nr = len(cons_times)
         self.w_acc, self.w_p, self.w_pacc = cfg.accel_weight / nr, cfg.pelvis_weight / nr, cfg.pelvis_accel_weight / nr
         self._hessians(problem, nr)
-        pb = cfg.pelvis_box_m
+        self.pelvis_box = pb = reachable_box(body, cfg.pelvis_box_m, cfg.pelvis_rise_m)
+        self.z_ref = np.clip(self.z_ref, -pb, cfg.pelvis_rise_m)
         lo_c, hi_c = np.r_[lo, -pb, -pb, -pb], np.r_[hi, pb, pb, cfg.pelvis_rise_m]
         nfree = self.nc - 2 * bspline.N_FIXED
         self.lo_x, self.hi_x = np.tile(lo_c, nfree), np.tile(hi_c, nfree)
-        self.start, self.end = np.r_[problem.q_start, 0, 0, 0], np.r_[problem.q_end, 0, 0, 0]
+        self.set_rest(np.zeros(3), np.zeros(3))
         self.set_constraint_times(cons_times)
         self.stats = {"rnea": 0, "rnea_derivatives": 0, "leg_ik": 0, "fd_rows": 0}
 
@@ -191,9 +210,13 @@ class _Solver:
         self.band.add_kron_diag(ab_t, r.span, r.bdd, np.tile(wt, (len(r.times), 1)))
         self.ab_metric = self.band.free(ab_t)
 
+    def set_rest(self, p_start: np.ndarray, p_end: np.ndarray) -> None:
+        """The pelvis offsets [3] the plan starts and ends at rest with (the spline's fixed ends)."""
+        self.start, self.end = np.r_[self.p.q_start, p_start], np.r_[self.p.q_end, p_end]
+
     def set_constraint_times(self, times):
         self.cons = bspline.basis(self.knots, np.sort(times))
-        self.legs_cache = None
+        self.legs_cache = self.free_cache = None
 
     def coefs(self, x):
         return bspline.rest_coefficients(x, self.start, self.end)
@@ -215,56 +238,65 @@ class _Solver:
         tau, wrench = b.inverse_dynamics(Q, V, A)
         self.stats["rnea"] += len(Q)
         self.stats["leg_ik"] += len(Q)
-        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, b.leg_torques(tau, legs)], axis=1)
+        leg_tau, self.free_cache = b.leg_torques_warm(tau, legs, self.free_cache)
+        h = np.concatenate([tau[:, self.up_v], wrench, legs.q, legs.qd, leg_tau], axis=1)
         return zs, legs, Q, V, A, tau, h
 
     def _full(self, up, pel, legs):
         return self.body.states(up, pel, legs)
 
-    def h_derivatives(self, rows, Q, V, A, tau, legs, zs):
-        """dh / d(z, z', z'') at the samples `rows`: three [n, nh, nJ] arrays."""
+    def h_derivatives(self, rows, Q, V, A, tau, legs, zs, split=None):
+        """dh / d(z, z', z'') at the samples `rows`: three [n, nh, nJ] arrays. `split` [n] bool: the
+        samples whose leg torque rows are wanted (None: all); elsewhere those rows are left without
+        the floor's split (its sensitivities cost most of a gradient, and a leg torque row that is
+        neither active nor near enters neither the gradient nor the Gauss-Newton model)."""
         if self.cfg.gradient == "fd":
             return self._h_derivatives_fd(rows, zs)
-        b, wb, J, L = self.body, self.body.wb, self.J, self.rows.L
+        b, wb, J, L, nJ = self.body, self.body.wb, self.J, self.rows.L, self.nJ
         m, d = b.model, b.model.createData()
-        n = len(rows)
-        out = [np.zeros((n, self.rows.nh, self.nJ)) for _ in range(3)]
-        Xf = np.zeros((6, 6))
-        Xf[:3, :3] = Xf[3:, 3:] = b.R
-        dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau)
+        n, nv = len(rows), b.model.nv
+        split = np.ones(len(rows), bool) if split is None else np.asarray(split, bool)
+        dqd_p, dqdd_p, dqdd_pd, G, dGb = self._leg_sensitivities(rows, Q, V, A, legs, tau, split)
         lv, lt = wb.legs_v, slice(J + 6 + 2 * L, J + 6 + 3 * L)
+        D = np.empty((3, n, nv, nv))
         for i, k in enumerate(rows):
-            dq, dv, da = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
-            dq, dv, da = (np.array(x) for x in (dq, dv, da))
-            da = np.triu(da) + np.triu(da, 1).T  # pinocchio fills the upper triangle of M
-            P = np.zeros((m.nv, self.nJ))
-            P[self.up_v, np.arange(J)] = 1.0
-            P[:3, J:] = b.R.T
-            P[wb.legs_v, J:] = legs.K[k]
-            Xf[3:, :3] = pin.skew(Q[k, :3]) @ b.R
-            f_world = b.R @ tau[k, :3]
-            DPs = [dq @ P, dv @ P, da @ P]
-            DPs[0][:, J:] += dv[:, lv] @ dqd_p[i] + da[:, lv] @ dqdd_p[i]  # the legs' rates move with p
-            DPs[1][:, J:] += da[:, lv] @ dqdd_pd[i]
-            for nu, DP in enumerate(DPs):
-                out[nu][i, :J] = DP[self.up_v]
-                out[nu][i, J : J + 6] = Xf @ DP[:6]
-                out[nu][i, lt] = DP[lv] - G[i] @ DP[:6]  # the split at fixed corners ...
-            out[0][i, lt, J:] -= dGb[i]  # ... and the corners' Jacobians moving with the legs
-            out[0][i, J + 3 : J + 6, J:] -= pin.skew(f_world)  # the moment of f about the origin moves with p
-            out[0][i, J + 6 : J + 6 + L, J:] = legs.K[k]
-            out[0][i, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p[i]
-            out[1][i, J + 6 + L : J + 6 + 2 * L, J:] = legs.K[k]
+            D[0, i], D[1, i], D[2, i] = pin.computeRNEADerivatives(m, d, Q[k], V[k], A[k])
+        iu, ju = np.triu_indices(nv, 1)
+        D[2][:, ju, iu] = D[2][:, iu, ju]  # pinocchio fills the upper triangle of M
+        K = legs.K[rows]
+
+        def chain(Dx):  # Dx P: the full model's columns to the spline's (upper body, pelvis)
+            out = np.empty((n, nv, nJ))
+            out[:, :, :J] = Dx[:, :, self.up_v]
+            out[:, :, J:] = Dx[:, :, :3] @ b.R.T + Dx[:, :, lv] @ K
+            return out
+
+        DPs = [chain(D[0]), chain(D[1]), chain(D[2])]
+        DPs[0][:, :, J:] += D[1][:, :, lv] @ dqd_p + D[2][:, :, lv] @ dqdd_p  # the legs' rates move with p
+        DPs[1][:, :, J:] += D[2][:, :, lv] @ dqdd_pd
+        Sq = _skew(Q[rows, :3])
+        out = [np.zeros((n, self.rows.nh, nJ)) for _ in range(3)]
+        for nu, DP in enumerate(DPs):
+            top = b.R @ DP[:, :3]
+            out[nu][:, :J] = DP[:, self.up_v]
+            out[nu][:, J : J + 3] = top
+            out[nu][:, J + 3 : J + 6] = Sq @ top + b.R @ DP[:, 3:6]  # the base wrench in world, about the origin
+            out[nu][:, lt] = DP[:, lv] - G @ DP[:, :6]  # the split at fixed corners ...
+        out[0][:, lt, J:] -= dGb  # ... and the corners' Jacobians moving with the legs (0 off `split`)
+        out[0][:, J + 3 : J + 6, J:] -= _skew(tau[rows, :3] @ b.R.T)  # the moment of f about the origin moves with p
+        out[0][:, J + 6 : J + 6 + L, J:] = K
+        out[0][:, J + 6 + L : J + 6 + 2 * L, J:] = dqd_p
+        out[1][:, J + 6 + L : J + 6 + 2 * L, J:] = K
         self.stats["rnea_derivatives"] += n
         return out
 
-    def _leg_sensitivities(self, rows, Q, V, A, legs, tau):
+    def _leg_sensitivities(self, rows, Q, V, A, legs, tau, split):
         """d qd_legs / dp, d qdd_legs / dp, d qdd_legs / dp' [n, L, 3] at the samples `rows` (d q_legs
         / dp = K and d qd_legs / dp' = K are exact already), the leg torques' split G [n, L, 6] of
         the base rows and its change with p applied to them, dG/dp base [n, L, 3]. The p-columns:
         forward differences of the legs' inverse kinematics along the three axes (second-order
         kinematics, the corners' Jacobians); the p'-columns: central differences, exact (qdd_legs
-        is quadratic in p')."""
+        is quadratic in p'). G and dG/dp base only at the samples `split` (zero elsewhere)."""
         b = self.body
         p = Q[rows, :3] - b.wb.q0[:3]
         pd, pdd = V[rows, :3] @ b.R.T, A[rows, :3] @ b.R.T
@@ -272,9 +304,14 @@ class _Solver:
         base = b.legs(p, pd, pdd, q_init=q0, tol=1e-13)
         eps, h, eps_g = 1e-6, 0.1, 1e-5
         n, L = len(rows), base.q.shape[1]
-        out = [np.empty((n, L, 3)) for _ in range(4)]
-        base_rows = tau[rows, :6]
-        split = b.leg_split(base, base_rows)
+        out = [np.empty((n, L, 3)) for _ in range(3)] + [np.zeros((n, L, 3))]
+        S = np.flatnonzero(split)
+        base_rows = tau[rows[S], :6]
+        base_s = _subset(base, S)
+        G = np.zeros((n, L, 6))
+        ls = b.leg_split(base_s, base_rows) if len(S) else None
+        if ls is not None:
+            G[S] = ls.G
         for c in range(3):
             e = np.zeros(3)
             e[c] = 1.0
@@ -283,18 +320,18 @@ class _Solver:
             out[1][:, :, c] = (lp.qdd - base.qdd) / eps
             # the split's change: central, a wider step (the split is ill-conditioned where its free
             # columns lose rank: its values carry ~1e-9 N m of rounding)
-            gp, gm = (
-                b.leg_split(
-                    b.legs(p + s * e, pd, pdd, q_init=base.q + s * base.K[:, :, c], tol=1e-13), base_rows, split.free
-                ).G
-                for s in (eps_g, -eps_g)
-            )
-            out[3][:, :, c] = np.einsum("tlc,tc->tl", gp - gm, base_rows) / (2 * eps_g)
+            if ls is not None:
+                ps, qs, Ks = p[S], base_s.q, base_s.K[:, :, c]
+                gp, gm = (
+                    b.leg_split(b.legs(ps + s * e, pd[S], pdd[S], q_init=qs + s * Ks, tol=1e-13), base_rows, ls.free).G
+                    for s in (eps_g, -eps_g)
+                )
+                out[3][S, :, c] = np.einsum("tlc,tc->tl", gp - gm, base_rows) / (2 * eps_g)
             dv = h * base.K[:, :, c]  # the same positions: only the speeds (and Jdot v) change
             up, dn = b.qdd_from_drift(base, base.qd + dv, pdd), b.qdd_from_drift(base, base.qd - dv, pdd)
             out[2][:, :, c] = (up - dn) / (2 * h)
-        self.stats["leg_ik"] += 10 * n
-        return out[0], out[1], out[2], split.G, out[3]
+        self.stats["leg_ik"] += 4 * n + 6 * len(S)
+        return out[0], out[1], out[2], G, out[3]
 
     def h_at(self, z0, z1, z2, q_init=None):
         """h of single samples from the splines' values z0, z1, z2 [n, nJ] (the finite-difference
@@ -352,6 +389,11 @@ class _Solver:
         zr = [bspline.evaluate(self.reg, C, nu) for nu in (0, 2)]
         zs, legs, Q, V, A, tau, h = self.state(C)
         g = self.constraints(x, C, h)
+        if not need_grad and legs.foot_error.max() > MAX_FOOT_ERROR:
+            # a trial step that takes the pelvis where the legs cannot keep the feet in place: its
+            # torques and ZMP describe no standing robot; reject it (LM damps and tries shorter)
+            self.stats["unreachable_trials"] = self.stats.get("unreachable_trials", 0) + 1
+            return np.inf, np.inf, g
         phi = [np.maximum(0.0, gi + li / rho) for gi, li in zip(g, lam, strict=True)]
         L = self.w_track * np.sum(rq**2) + self.w_kp * np.sum(rp**2) + self.w_z * np.sum(rz**2)
         reg = self.w_acc * np.sum(zr[1][:, :J] ** 2) + self.w_pacc * np.sum(zr[1][:, J:] ** 2)
@@ -393,7 +435,8 @@ class _Solver:
         near = self.rows.near(g[:ns], lam[:ns], rho, self.cfg.near_active)  # [n, n_rows]
         samples = np.flatnonzero(near.any(axis=1))
         if len(samples):
-            D = self.h_derivatives(samples, Q, V, A, tau, legs, zs)
+            L = self.rows.L
+            D = self.h_derivatives(samples, Q, V, A, tau, legs, zs, split=near[samples][:, -L:].any(axis=1))
             wh = self.rows.h_gradient([p[:, samples] for p in phi[:ns]], rho)  # [n, nh]
             sub = [mat[samples] for mat in c.matrices]
             for nu in range(3):
@@ -421,6 +464,28 @@ class _Solver:
         ab[0, nJ:] += hv.reshape(-1)
         ab[0, :-nJ] += hv.reshape(-1)
         ab[nJ, :-nJ] -= hv.reshape(-1)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[n, 3, 3] cross-product matrices of v [n, 3]."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
+
+
+def _subset(legs, S: np.ndarray):
+    """The LegState of the samples S (the fields the split and the drift use)."""
+    Jb, Jl = legs.foot_jacobians
+    return legs._replace(
+        q=legs.q[S],
+        qd=legs.qd[S],
+        qdd=legs.qdd[S],
+        K=legs.K[S],
+        foot_error=legs.foot_error[S],
+        foot_jacobians=(Jb[:, S], Jl[:, S]),
+        feet=tuple(fk._replace(**{k: getattr(fk, k)[S] for k in fk._fields}) for fk in legs.feet),
+    )
 
 
 def _certify(robot, motion: Motion, pelvis: BSpline, cfg: Config) -> tuple[dict, Any]:
@@ -459,6 +524,10 @@ def _setup(problem: Problem, robot, cfg: Config, q_clip, frame_times, lead_out):
     t_end = float(frame_times[-1] + lead_out)
     knots, cons_times, lo, hi = alm.grids_and_bounds(problem, cfg, frame_times, lead_out)
     solver = _Solver(problem, robot, cfg, knots, frame_times, cons_times, lo, hi)
+    need = max(cfg.rest_margin_m, cfg.zmp_margin_m)
+    solver.set_rest(
+        *(balanced_rest(solver.body, q, need, solver.pelvis_box).offset for q in (problem.q_start, problem.q_end))
+    )
     # initial guess: the quadratic part of the objective's minimum (q_c clipped, the pelvis at the
     # human's height), with alm's ridge; the ALM then moves the pelvis where balance needs it
     J, nfix = problem.n_joints, bspline.N_FIXED * solver.nJ
@@ -499,7 +568,9 @@ def _solve(problem: Problem, cfg: Config) -> MethodResult:
     _check_config(cfg)
     q_clip, rt, frame_times, lead_in, lead_out = _time_axis(problem, cfg)
     solver, x, knots, t_end = _setup(problem, robot, cfg, q_clip, frame_times, lead_out)
-    why = _rest_infeasible(problem, robot, cfg)
+    J = problem.n_joints
+    why = _rest_infeasible(problem, robot, cfg, (solver.start[J:], solver.end[J:]))
+    log["rest_pelvis_offsets_m"] = {"start": solver.start[J:].tolist(), "end": solver.end[J:].tolist()}
     if why:  # the motion returned: the initial guess, unoptimised
         return MethodResult(
             "infeasible", _plan(problem, solver, x, knots, frame_times)[0], 0, time.perf_counter() - t0, why, log
@@ -588,14 +659,15 @@ def _check_config(cfg: Config) -> None:
             raise BadInput(f"alm_zmp: {msg}")
 
 
-def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
+def _rest_infeasible(problem: Problem, robot, cfg: Config, offsets) -> str:
     """Why no plan can start or end at rest, or "": a rest posture outside the bounds, one that
-    needs more static torque than a joint has, or whose ZMP (the pelvis at standing, as every plan
-    starts and ends) is not `zmp_margin_m` inside the soles."""
+    needs more static torque than a joint has, or whose ZMP (the pelvis at its rest offset,
+    `offsets` (start, end) [3], bench.wholebody.balanced_rest) is not `zmp_margin_m` inside the
+    soles."""
     lim, names = problem.limits, problem.joint_names
     body = StandingBody(robot)
     edges = shrunk_edges(body.hull, cfg.zmp_margin_m)
-    for label, q in (("start", problem.q_start), ("end", problem.q_end)):
+    for label, q, off in (("start", problem.q_start, offsets[0]), ("end", problem.q_end, offsets[1])):
         out = np.flatnonzero((q < lim.q_min - CERTIFY_Q_TOL) | (q > lim.q_max + CERTIFY_Q_TOL))
         if len(out):
             return f"the {label} rest posture is outside the bounds of {names[out[0]]}"
@@ -603,14 +675,17 @@ def _rest_infeasible(problem: Problem, robot, cfg: Config) -> str:
         if static.max() > 1.0:
             j = int(np.argmax(static))
             return f"holding the {label} rest posture needs {static[j]:.2f} x the torque limit of {names[j]}"
-        zero = np.zeros((1, 3))
-        legs = body.legs(zero, zero, zero)
-        Q, V, A = body.states((q[None], 0 * q[None], 0 * q[None]), (zero, zero, zero), legs)
+        zero, p = np.zeros((1, 3)), np.asarray(off, float)[None]
+        legs = body.legs(p, zero, zero)
+        Q, V, A = body.states((q[None], 0 * q[None], 0 * q[None]), (p, zero, zero), legs)
         _, wrench = body.inverse_dynamics(Q, V, A)
         inside = -float(edges.values(wrench).max() / wrench[0, 2])
         if inside < 0:
             need = cfg.zmp_margin_m * 1000
-            return f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles"
+            return (
+                f"the {label} rest posture's ZMP is {-inside * 1000:.1f} mm short of {need:.0f} mm inside the soles "
+                f"with the pelvis moved by ({off[0] * 1000:+.0f}, {off[1] * 1000:+.0f}) mm (pelvis_box_m)"
+            )
     return ""
 
 

@@ -120,6 +120,17 @@ def test_zmp_rows_derivatives_equal_finite_differences(g1):
         assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max()
         assert np.abs(a[:, zmp] - b[:, zmp]).max() <= 1e-5 * np.abs(b[:, zmp]).max()
         assert np.abs(a[:, legs_tau] - b[:, legs_tau]).max() <= 1e-5 * np.abs(b[:, legs_tau]).max()
+    # the floor's split left out at a sample (`split`): every other row there, and every row of the
+    # other samples, unchanged
+    body = solver.body
+    legs = body.legs(z0[:, J:], z1[:, J:], z2[:, J:])
+    st = body.states((z0[:, :J], z1[:, :J], z2[:, :J]), (z0[:, J:], z1[:, J:], z2[:, J:]), legs)
+    tau, _ = body.inverse_dynamics(*st)
+    full = solver.h_derivatives(np.arange(n), *st, tau, legs, None)
+    part = solver.h_derivatives(np.arange(n), *st, tau, legs, None, split=np.array([True, False, True]))
+    for f, q in zip(full, part, strict=True):
+        np.testing.assert_allclose(q[[0, 2]], f[[0, 2]], rtol=0, atol=1e-9 * np.abs(f).max())
+        np.testing.assert_allclose(q[1, : J + 6 + 2 * L], f[1, : J + 6 + 2 * L], rtol=0, atol=1e-9 * np.abs(f).max())
 
 
 def test_merit_gradient_equals_finite_differences(g1):
@@ -205,14 +216,62 @@ def test_leg_torques_equal_the_replays_feed_forward(name):
     tau, _ = body.inverse_dynamics(*body.states(up, pel, legs))
     ref = replay.leg_feed_forward(robot, *up, every=1, legs=LegMotion(*pel, legs.q, legs.qd, legs.qdd))
     np.testing.assert_allclose(body.leg_torques(tau, legs), ref, atol=1e-6 * np.abs(ref).max())
+    # the NNLS warm-started from any edge set (all, none, a random one) ends at the same split
+    for free in (np.ones((T, 8 * len(body.edges)), bool), np.zeros((T, 8 * len(body.edges)), bool)):
+        for f in (free, rng.random(free.shape) < 0.5):
+            warm, _ = body.leg_torques_warm(tau, legs, f)
+            np.testing.assert_allclose(warm, ref, atol=1e-6 * np.abs(ref).max())
 
 
 def test_bad_settings_and_an_unbalanced_rest_posture(g1):
     with pytest.raises(BadInput):
         alm_zmp._check_config(alm_zmp.Config(zmp_margin_m=0.005))  # under the certified 10 mm
     problem = leaning_problem(g1, lean=0.5, arms=-1.4)  # ends 12 mm from the soles' edge, pelvis at standing
-    r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1))
+    r = methods.get("alm_zmp").retarget(problem, alm_zmp.Config(knot_dt=0.1, pelvis_box_m=0.002))
     assert r.status == "infeasible" and "end rest posture's ZMP" in r.message and r.motion is not None
+
+
+def test_a_rest_posture_past_the_margin_is_balanced_by_the_pelvis(g1, solved):
+    """bench.wholebody.balanced_rest: the lean that ends 12 mm from the soles' edge gets a pelvis
+    offset that puts its centre of mass (pinocchio, full model, the legs' IK checked) 20 mm inside;
+    a posture already inside keeps the pelvis home. The replay's timeline blends the pelvis from
+    standing to that offset (rest to rest) while the upper body moves to its start posture."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from bench.planzmp import hull_margin
+    from bench.replay import replay_model, timeline
+    from bench.wholebody import StandingBody, balanced_rest, timeline_legs
+
+    body = StandingBody(g1)
+    problem = leaning_problem(g1, lean=0.5, arms=-1.4)
+    rb = balanced_rest(body, problem.q_end, 0.02, 0.15)
+    assert rb.offset[0] < -0.005 and rb.offset[2] == 0.0  # the hips go back
+    zero = np.zeros((1, 3))
+    legs = body.legs(rb.offset[None], zero, zero)
+    assert legs.foot_error.max() < 1e-9
+    still = np.zeros((1, len(problem.q_end)))
+    Q, _, _ = body.states((problem.q_end[None], still, still), (rb.offset[None], zero, zero), legs)
+    com = pin.centerOfMass(body.model, body.model.createData(), Q[0])
+    assert hull_margin(com[None, :2], body.hull)[0] == pytest.approx(0.02, abs=1e-5) == pytest.approx(rb.margin_m)
+    home = balanced_rest(body, np.asarray(g1.upper_rest_q, float), 0.02, 0.15)
+    assert not home.offset.any() and home.margin_m > 0.02
+    # a plan starting at that offset: the replay's legs start at standing and reach it, smoothly
+    spline = BSpline(np.r_[np.zeros(5), np.ones(5)], np.tile(rb.offset, (5, 1)), 4)
+    motion = dataclasses.replace(
+        solved[1]["alm"].motion, extras={"pelvis_spline_knots": spline.t, "pelvis_spline_coefs": spline.c}
+    )
+    rm = replay_model(g1)
+    tl = timeline(g1, rm.layout.tracked_joints, motion, rm.dt, 1.0, 1.0, 0.6, 0.5, 0.3)
+    lm = timeline_legs(g1, motion, tl)
+    assert tl.n_blend > 10 and not lm.offset[0].any()
+    np.testing.assert_allclose(lm.offset[tl.n_blend :], np.tile(rb.offset, (tl.steps - tl.n_blend, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        np.diff(lm.offset[: tl.n_blend + 1], axis=0) / tl.dt,
+        lm.offset_d[1 : tl.n_blend + 1],
+        atol=0.02 * np.abs(lm.offset_d).max(),
+    )
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
@@ -274,3 +333,17 @@ def test_the_replay_follows_a_whole_body_plan(g1, solved):
 
 def _pelvis_at(motion, k, tl):
     return pelvis_spline(motion)(motion.t_start + (k - tl.n_settle) * tl.dt)
+
+
+def test_the_pelvis_box_is_cut_to_the_legs_reach():
+    """bench.wholebody.reachable_box: Talos reaches every corner of the default 0.15 m box; G1's
+    legs do not (its corners (0.15, 0.15, 0) leave the feet), so its box shrinks until they do."""
+    from bench.wholebody import StandingBody, reachable_box
+
+    talos, g1 = (StandingBody(load_robot(n)) for n in ("talos", "g1"))
+    assert reachable_box(talos, 0.15, 0.02) == 0.15
+    b = reachable_box(g1, 0.15, 0.02)
+    assert 0.05 < b < 0.15
+    zero = np.zeros((2, 3))
+    assert g1.legs(np.array([[b, b, 0.02], [-b, -b, -b]]), zero, zero).foot_error.max() < 1e-8
+    assert g1.legs(np.array([[0.15, 0.15, 0.0], [0.15, 0.15, 0.0]]), zero, zero).foot_error.max() > 1e-3
