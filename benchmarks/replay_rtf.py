@@ -73,17 +73,18 @@ def swing_motion(robot, seconds: float) -> Motion:
     return Motion.from_samples(times, q, robot.upper_joint_names, robot=robot.name)
 
 
-def bare_step_us(robot, steps: int = 2000) -> float:
-    m = robot.mj_model()
+def bare_step_us(robot, steps: int = 2000, model=None, clock=time.perf_counter) -> float:
+    """us of one mj_step of `model` (default: the robot's MuJoCo model) standing, by `clock`."""
+    m = robot.mj_model() if model is None else model
     d = mujoco.MjData(m)
     d.qpos[:] = robot.mj.standing_qpos
     d.ctrl[:] = robot.mj.standing_ctrl
     for _ in range(200):
         mujoco.mj_step(m, d)
-    t = time.perf_counter()
+    t = clock()
     for _ in range(steps):
         mujoco.mj_step(m, d)
-    return (time.perf_counter() - t) / steps * 1e6
+    return (clock() - t) / steps * 1e6
 
 
 PHASES = (

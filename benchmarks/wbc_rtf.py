@@ -30,6 +30,7 @@ import argparse
 import time
 
 import numpy as np
+from replay_rtf import bare_step_us
 from threadpoolctl import threadpool_limits
 
 from bench.replay import replay
@@ -77,19 +78,9 @@ def timed(robot, motion, controller) -> tuple[dict, float, float, list[float], f
 
 def bare_step_cpu_us(robot, steps: int = 2000) -> float:
     """CPU us of one mj_step of the replay model, standing (the physics alone)."""
-    import mujoco
-
     from bench.replay import replay_model
 
-    rm = replay_model(robot)
-    m, d = rm.model, mujoco.MjData(rm.model)
-    d.qpos[:] = robot.mj.standing_qpos
-    for _ in range(200):
-        mujoco.mj_step(m, d)
-    t = time.process_time()
-    for _ in range(steps):
-        mujoco.mj_step(m, d)
-    return (time.process_time() - t) / steps * 1e6
+    return bare_step_us(robot, steps, model=replay_model(robot).model, clock=time.process_time)
 
 
 def breakdown(m: dict, cpu: float, calls: list[float], policy_s: float, step_us: float) -> str:

@@ -254,18 +254,12 @@ def _search_run(ctx: _Context, chain, Q, r2, a: int, b: int, state) -> int | Non
     cand, cand_r2, its = _lm_rows(ctx, chain, state.kin, starts, frames, None, 0.0, 30)
     state.iterations += its
     for k, t in enumerate(due):
-        ex = _excess(Q[t, idx], lo, hi)
-        best = (float(r2[t]) + float(ex @ ex), None)
-        for row in (2 * k, 2 * k + 1):
-            if np.max(np.abs(cand[row, idx] - Q[t, idx])) > 1.5 * np.pi:
-                continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
-            exc = _excess(cand[row, idx], lo, hi)
-            if cand_r2[row] + float(exc @ exc) < best[0] - 0.01:
-                best = (cand_r2[row] + float(exc @ exc), row)
-        if best[1] is None:
+        rows = slice(2 * k, 2 * k + 2)  # frame t's two starts
+        pick = _best_branch(Q[t, idx], float(r2[t]), cand[rows, idx], cand_r2[rows], lo, hi)
+        if pick is None:
             state.next_try = t + ctx.cooldown
             continue
-        Q[t, idx], r2[t] = cand[best[1], idx], cand_r2[best[1]]
+        Q[t, idx], r2[t] = cand[2 * k + pick, idx], cand_r2[2 * k + pick]
         state.switches += 1
         return t
     return None
@@ -275,11 +269,9 @@ def _lm_rows(ctx: _Context, chain, kin, X0, frames, anchor, smooth: float, cap: 
     """The frame-by-frame LM (`_lm`) on independent rows at once: row i at clip frame frames[i],
     from X0[i], smoothed towards anchor[i] (None with smooth = 0), at most `cap` steps, each row
     stopping at its first step under the tolerance. (X, squared residual per row, row steps)."""
-    idx, n = chain.idx, len(chain.idx)
+    idx = chain.idx
     rel = [ctx.rel[bone.bone][frames] for bone in chain.bones]
     X = X0.copy()
-    soft = ctx.soft(idx)
-    diag = np.arange(n)
     active = np.ones(len(X), bool)
     its = 0
     for _ in range(cap):
@@ -288,25 +280,38 @@ def _lm_rows(ctx: _Context, chain, kin, X0, frames, anchor, smooth: float, cap: 
             break
         res = kin.residual(X[rows], [r[rows] for r in rel])
         x = X[rows][:, idx]
-        Jt = np.swapaxes(res.J, 1, 2)
-        H = Jt @ res.J
-        H[:, diag, diag] += ctx.damping + ctx.prior + smooth
-        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx])
-        if smooth:
-            g += smooth * (x - anchor[rows])
-        if soft is not None:
-            w, lo, hi = soft
-            over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
-            H[:, diag, diag] += w * (over != 0)
-            g += w * over
-        dq = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
-        step = np.abs(dq).max(axis=1)
-        dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None]
+        H, g = _normal_equations(ctx, idx, res, x, smooth, None if anchor is None else anchor[rows])
+        dq, step = _capped(-np.linalg.solve(H, g[:, :, None])[:, :, 0])
         X[np.ix_(rows, idx)] = x + dq
         its += len(rows)
         active[rows[step < ctx.tol]] = False
     r = kin.residual(X, rel, jacobian=False).r
     return X, np.einsum("ij,ij->i", r, r), its
+
+
+def _normal_equations(ctx: _Context, idx, res, x, smooth: float, anchor) -> tuple[np.ndarray, np.ndarray]:
+    """`_lm`'s damped Gauss-Newton system for many frames at once: H [N, n, n], g [N, n] at the
+    chain's joints x [N, n], smoothed towards `anchor` [N, n] (unused where smooth = 0)."""
+    diag = np.arange(len(idx))
+    Jt = np.swapaxes(res.J, 1, 2)
+    H = Jt @ res.J
+    H[:, diag, diag] += ctx.damping + ctx.prior + smooth
+    g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx])
+    if smooth:
+        g += smooth * (x - anchor)
+    soft = ctx.soft(idx)
+    if soft is not None:
+        w, lo, hi = soft
+        over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
+        H[:, diag, diag] += w * (over != 0)
+        g += w * over
+    return H, g
+
+
+def _capped(dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's step scaled to at most 0.5 rad in any joint (as `_lm`), and its largest entry before."""
+    step = np.abs(dq).max(axis=1)
+    return dq * np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None], step
 
 
 KNOT_ITERATIONS = 5  # LM steps at each coarse frame: only the start of the relaxation
@@ -367,23 +372,33 @@ def _search(ctx: _Context, chain, t: int, q, r2: float, state) -> tuple:
     """The branch search at frame t (see solve_joints): (q, r2, switched)."""
     idx = chain.idx
     lo, hi = ctx.q_min[idx], ctx.q_max[idx]
-    excess = _excess(q[idx], lo, hi)
-    best = (r2 + float(excess @ excess), q, r2)
+    found = []
     for start in _starts(q, idx, lo, hi, ctx.q_tpose):
         qc, r2c, its = _lm(
             ctx.model, ctx.data, chain, ctx.rel, t, start, ctx.q_tpose, 30, *_lm_terms(ctx), 0.0, ctx.soft(idx)
         )
         state.iterations += its
-        if np.max(np.abs(qc[idx] - q[idx])) > 1.5 * np.pi:
-            continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
-        ex = _excess(qc[idx], lo, hi)
-        if r2c + float(ex @ ex) < best[0] - 0.01:
-            best = (r2c + float(ex @ ex), qc, r2c)
-    if best[1] is q:
+        found.append((qc, r2c))
+    pick = _best_branch(q[idx], r2, np.array([qc[idx] for qc, _ in found]), [r for _, r in found], lo, hi)
+    if pick is None:
         state.next_try = t + ctx.cooldown
         return q, r2, False
     state.switches += 1
-    return best[1], best[2], True
+    return found[pick][0], found[pick][1], True
+
+
+def _best_branch(x, r2: float, candidates, cand_r2, lo, hi) -> int | None:
+    """The candidate (chain joints [K, n], squared residuals [K]) that beats x (r2) by more than
+    0.01 in squared residual + squared excess over the limits, the best of those; None if none."""
+    ex = _excess(x, lo, hi)
+    best, pick = r2 + float(ex @ ex), None
+    for i, (xc, rc) in enumerate(zip(candidates, cand_r2, strict=True)):
+        if np.max(np.abs(xc - x)) > 1.5 * np.pi:
+            continue  # a joint went (nearly) a whole turn: the 2 pi twin, not a branch
+        exc = _excess(xc, lo, hi)
+        if rc + float(exc @ exc) < best - 0.01:
+            best, pick = rc + float(exc @ exc), i
+    return pick
 
 
 RELAX_SWEEPS = 10  # LM steps of the whole-clip relaxation (the frame-by-frame solve: at most 5 a frame)
@@ -405,28 +420,16 @@ def _relax(ctx: _Context, chain, Q, r2, a: int, b: int, state) -> None:
     """Frames a..b-1 of this chain at once: LM steps on every frame together, each frame's
     smoothness anchored to the current frame before it (frame a - 1 fixed), until every step is
     under the tolerance (or RELAX_SWEEPS): the fixed point of the frame-by-frame solve."""
-    idx, n = chain.idx, len(chain.idx)
+    idx = chain.idx
     kin, frames = state.kin, np.arange(a, b)
     rel = [ctx.rel[bone.bone][frames] for bone in chain.bones]
     X = Q[a:b].copy()
-    soft = ctx.soft(idx)
-    diag = np.arange(n)
     for _ in range(RELAX_SWEEPS):
         res = kin.residual(X, rel)
         x = X[:, idx]
-        Jt = np.swapaxes(res.J, 1, 2)
-        H = Jt @ res.J
-        H[:, diag, diag] += ctx.damping + ctx.prior + ctx.smooth
         previous = np.vstack([Q[a - 1, idx][None], x[:-1]])
-        g = (Jt @ res.r[:, :, None])[:, :, 0] + ctx.prior * (x - ctx.q_tpose[idx]) + ctx.smooth * (x - previous)
-        if soft is not None:
-            w, lo, hi = soft
-            over = np.maximum(x - hi, 0.0) + np.minimum(x - lo, 0.0)
-            H[:, diag, diag] += w * (over != 0)
-            g += w * over
-        dq = _forward_substitution(H, g, ctx.smooth)
-        step = np.abs(dq).max(axis=1)
-        dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-300))[:, None]
+        H, g = _normal_equations(ctx, idx, res, x, ctx.smooth, previous)
+        dq, step = _capped(_forward_substitution(H, g, ctx.smooth))
         X[:, idx] = x + dq
         state.iterations += len(X)
         if step.max() < ctx.tol:

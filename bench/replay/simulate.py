@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from bench.metrics import fall_check
 from bench.replay.model import STATE, ReplayModel
 
 FALL_DROP_M = 0.15  # the pelvis drop that is a fall (bench.replay.score's max_drop_m)
@@ -154,9 +155,10 @@ class FallWatch:
         if self.fall_row is not None:
             return
         non_foot = sd[:, self.floor] - sd[:, self.feet].sum(axis=1)
-        bad = (self.z0 - pelvis_z > FALL_DROP_M) | (non_foot > 0)
-        if bad.any():
-            self.fall_row = k + int(np.argmax(bad))
+        rows = np.arange(k, k + len(pelvis_z))  # as times: the first fall's "time" is its row
+        first = fall_check(rows, pelvis_z, non_foot, z0=self.z0, max_drop_m=FALL_DROP_M).first_fall_time_s
+        if first is not None:
+            self.fall_row = int(first)
 
     def end(self, T: int) -> int:
         if self.fall_row is None or not np.isfinite(self.tail):
